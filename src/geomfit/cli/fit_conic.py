@@ -85,16 +85,7 @@ def run(args) -> int:
     status = Status(int(res.status))
     bars = _error_bars(res, args.level) if not status.failed else None
     if args.json:
-        d = res.to_dict()
-        d["n_points"] = int(pts.shape[0])
-        d["message"] = res.message()
-        if bars is not None:
-            d["error_bars"] = bars
-        if robust is not None:
-            from .robust_opts import robust_json
-
-            d["robust"] = robust_json(robust)
-        print(json.dumps(json_safe(d), indent=2))
+        print_fit_json(res, pts.shape[0], robust, error_bars=bars)
     elif status.failed:
         print(f"geomfit: fit failed: {res.message()}", file=sys.stderr)
     else:
@@ -156,6 +147,21 @@ def _error_bars(res, level: float) -> dict | None:
     except (AttributeError, ValueError, TypeError, np.linalg.LinAlgError):
         out["center_region"] = None
     return out
+
+
+def print_fit_json(res, n_points: int, robust=None, **extra) -> None:
+    """Print a fit (and its robust part, when given) as JSON: ``res.to_dict()`` with
+    ``n_points``, ``message``, the entries of ``extra`` that are not None and
+    ``robust`` (:func:`~geomfit.cli.robust_opts.robust_json`)."""
+    d = res.to_dict()
+    d["n_points"] = int(n_points)
+    d["message"] = res.message()
+    d.update({k: v for k, v in extra.items() if v is not None})
+    if robust is not None:
+        from .robust_opts import robust_json
+
+        d["robust"] = robust_json(robust)
+    print(json.dumps(json_safe(d), indent=2))
 
 
 def json_safe(obj):

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 
 import numpy as np
 
 from ._io import CliError, read_table
-from .fit_conic import json_safe
+from .fit_conic import print_fit_json
 
 
 def fundamental_methods() -> list[str]:
@@ -72,14 +71,7 @@ def run(args) -> int:
     status = Status(int(res.status))
     e1, e2 = res.epipoles
     if args.json:
-        d = res.to_dict()
-        d["n_points"] = int(x1.shape[0])
-        d["message"] = res.message()
-        if robust is not None:
-            from .robust_opts import robust_json
-
-            d["robust"] = robust_json(robust)
-        print(json.dumps(json_safe(d), indent=2))
+        print_fit_json(res, x1.shape[0], robust)
     elif status.failed:
         print(f"geomfit: fit failed: {res.message()}", file=sys.stderr)
     else:

@@ -59,9 +59,18 @@ def _threshold(args, model: str) -> float:
     return t
 
 
-def _method(args) -> str | None:
-    m = getattr(args, "method", None)
-    return m
+def _robust_kwargs(args, model: str) -> dict:
+    """Keyword arguments of ``ransac_conic`` / ``ransac_fundamental`` from the options:
+    threshold, ``f0``, seed and (when the parser has it) the final refit's method."""
+    kw = {
+        "threshold": _threshold(args, model),
+        "f0": float(getattr(args, "f0", 600.0) or 600.0),
+        "rng": getattr(args, "seed", 0),
+    }
+    method = getattr(args, "method", None)
+    if method is not None:
+        kw["method"] = method
+    return kw
 
 
 def run_robust_conic(args, points):
@@ -73,15 +82,7 @@ def run_robust_conic(args, points):
     """
     from .. import ransac_conic
 
-    f0 = float(getattr(args, "f0", 600.0) or 600.0)
-    kw = {}
-    method = _method(args)
-    if method is not None:
-        kw["method"] = method
-    return ransac_conic(
-        np.asarray(points, dtype=float), threshold=_threshold(args, "conic"), f0=f0,
-        rng=getattr(args, "seed", 0), **kw,
-    )
+    return ransac_conic(np.asarray(points, dtype=float), **_robust_kwargs(args, "conic"))
 
 
 def run_robust_fundamental(args, x1, x2):
@@ -89,14 +90,9 @@ def run_robust_fundamental(args, x1, x2):
     options of :func:`add_robust_args` (``args.method`` is the final refit's method)."""
     from .. import ransac_fundamental
 
-    f0 = float(getattr(args, "f0", 600.0) or 600.0)
-    kw = {}
-    method = _method(args)
-    if method is not None:
-        kw["method"] = method
     return ransac_fundamental(
         np.asarray(x1, dtype=float), np.asarray(x2, dtype=float),
-        threshold=_threshold(args, "fundamental"), f0=f0, rng=getattr(args, "seed", 0), **kw,
+        **_robust_kwargs(args, "fundamental"),
     )
 
 

@@ -26,6 +26,18 @@ F_EXTRA = ("taubin+svd", "hyper_renormalization+optimal", "heiv+optimal", "ml+hy
            "efns_safe", "ml_f")
 
 
+#: the six rank-2 estimators compared in seed 002 sec. 5.2
+F_METHODS = ("ls+svd", "ml+svd", "ml+optimal", "direct", "cfns", "efns")
+
+
+def _f_sweep(**kw) -> SweepExperiment:
+    """A seed-002 Monte Carlo sweep: 10,000 trials (60 quick) in chunks of 250, the six
+    estimators of :data:`F_METHODS` plus :data:`F_EXTRA` unless ``kw`` says otherwise."""
+    defaults = {"methods": F_METHODS, "extra_methods": F_EXTRA, "trials": 10_000,
+                "quick_trials": 60, "model": "fundamental", "chunk_trials": 250}
+    return SweepExperiment(**(defaults | kw))
+
+
 def _scene_truth(kind: str):
     def make() -> Truth:
         from ..models.fundamental import FundamentalModel
@@ -56,18 +68,12 @@ _SETUP = (
     "eq. 9. Choice: sigma 0.5, 1.0, ..., 3.0 px."
 )
 
-register_experiment(SweepExperiment(
+register_experiment(_f_sweep(
     name="seed002-planes",
     title="RMS error of six rank-2 F estimators against sigma: two planes (with KCR)",
     reference="Kanatani, Sugaya (seed 002) sec. 5.2, Figs. 1-2",
     description=_SETUP,
-    methods=("ls+svd", "ml+svd", "ml+optimal", "direct", "cfns", "efns"),
-    extra_methods=F_EXTRA,
-    trials=10_000,
-    quick_trials=60,
-    model="fundamental",
     scenes=(PLANES,),
-    chunk_trials=250,
     claims=(
         near_kcr("efns", 1.0, 0.05, text="EFNS within 5% of the KCR bound at sigma = 1"),
         near_kcr("direct", 1.0, 0.05, text="direct search within 5% of the KCR bound at sigma = 1"),
@@ -78,18 +84,12 @@ register_experiment(SweepExperiment(
     ),
 ))
 
-register_experiment(SweepExperiment(
+register_experiment(_f_sweep(
     name="seed002-curved",
     title="RMS error of six rank-2 F estimators against sigma: a curved (spherical) surface",
     reference="seed 002 sec. 5.2, Figs. 3-4",
     description=_SETUP,
-    methods=("ls+svd", "ml+svd", "ml+optimal", "direct", "cfns", "efns"),
-    extra_methods=F_EXTRA,
-    trials=10_000,
-    quick_trials=60,
-    model="fundamental",
     scenes=(SPHERE,),
-    chunk_trials=250,
     claims=(
         near_kcr("efns", 1.0, 0.05, text="EFNS within 5% of the KCR bound at sigma = 1"),
         rms_order(("ml+svd", "ml+optimal"), 2.0, text="optimal correction beats SVD correction (sigma = 2)"),
@@ -98,7 +98,7 @@ register_experiment(SweepExperiment(
     ),
 ))
 
-register_experiment(SweepExperiment(
+register_experiment(_f_sweep(
     name="seed002-cfns-init",
     title="Dependence on the starting value: CFNS (and EFNS) from LS, LS + SVD and the true value",
     reference="seed 002 sec. 5.3, Fig. 5",
@@ -111,11 +111,7 @@ register_experiment(SweepExperiment(
     ),
     methods=("cfns", "cfns@ls+svd", "cfns@true", "efns@ls", "efns@ls+svd", "efns@true"),
     extra_methods=(),
-    trials=10_000,
-    quick_trials=60,
-    model="fundamental",
     scenes=(PLANES,),
-    chunk_trials=250,
     claims=(
         curves_agree("efns@ls", "efns@true", 0.01, text="EFNS does not depend on its start: LS vs true value (1%)"),
         curves_agree("efns@ls+svd", "efns@true", 0.01, text="EFNS does not depend on its start: LS + SVD vs true value (1%)"),
@@ -441,7 +437,7 @@ register_experiment(TableExperiment(
         "(fit_fundamental with its post-steps) on this machine. 'true F (cameras)' is J of "
         "F = [e']x P' P^+ from the published camera matrices."
     ),
-    methods=("ls+svd", "ml+svd", "ml+optimal", "direct", "cfns", "efns"),
+    methods=F_METHODS,
     extra_methods=F_EXTRA,
     model="fundamental",
     claims=(_real_claim(),),

@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Model"]
+__all__ = ["Model", "ModelBase"]
 
 
 @runtime_checkable
@@ -85,3 +85,27 @@ class Model(Protocol):
     def canonical_sign(self, u: np.ndarray) -> np.ndarray:
         """Choose the sign of ``u`` deterministically."""
         ...
+
+
+class ModelBase:
+    """Shared behaviour of the concrete (frozen dataclass) models.
+
+    Checks the scale constant ``f0`` on construction and derives ``dof`` from
+    ``n`` and ``n_constraints``.  Subclasses declare ``f0``, ``n`` and
+    ``n_constraints`` as dataclass fields.
+    """
+
+    f0: float
+    n: int
+    n_constraints: int
+
+    def __post_init__(self) -> None:
+        from ..errors import InvalidParameterError
+
+        if not (np.isfinite(self.f0) and self.f0 > 0):
+            raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of ``u``: ``n - 1 - r``."""
+        return self.n - 1 - self.n_constraints

@@ -15,6 +15,7 @@ import numpy as np
 
 from .._linalg import canonical_sign as _largest_positive
 from .._linalg import normalize
+from ._base import ModelBase
 
 __all__ = [
     "ConicModel",
@@ -100,7 +101,7 @@ def wrap_angle(theta: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ConicModel:
+class ConicModel(ModelBase):
     """Conic through points: ``(u, xi(x)) = 0`` with the embedding of MATH.md sec. 2.
 
     Parameters
@@ -115,16 +116,6 @@ class ConicModel:
     point_dim: int = 2
     n_constraints: int = 0
     min_points: int = 5
-
-    def __post_init__(self) -> None:
-        from ..errors import InvalidParameterError
-
-        if not (np.isfinite(self.f0) and self.f0 > 0):
-            raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")
-
-    @property
-    def dof(self) -> int:
-        return self.n - 1 - self.n_constraints
 
     # --- embedding ---------------------------------------------------------------
     def embed(self, x: np.ndarray) -> np.ndarray:

@@ -47,6 +47,7 @@ import numpy as np
 
 from .._linalg import canonical_sign as _largest_positive
 from .._linalg import normalize
+from ._base import ModelBase
 
 __all__ = [
     "FundamentalModel",
@@ -162,7 +163,7 @@ def epipoles(u: np.ndarray, f0: float = 600.0) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class FundamentalModel:
+class FundamentalModel(ModelBase):
     """Fundamental matrix of a two-view correspondence (MATH.md sec. 2).
 
     Data points are ``(x, y, x', y')`` (pixels, ``(x, y)`` in image 1); ``u`` is the unit
@@ -181,17 +182,6 @@ class FundamentalModel:
     point_dim: int = 4
     n_constraints: int = 1
     min_points: int = 8
-
-    def __post_init__(self) -> None:
-        from ..errors import InvalidParameterError
-
-        if not (np.isfinite(self.f0) and self.f0 > 0):
-            raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")
-
-    @property
-    def dof(self) -> int:
-        """``n - 1 - r = 7``."""
-        return self.n - 1 - self.n_constraints
 
     # --- embedding -------------------------------------------------------------------
     def embed(self, x: np.ndarray) -> np.ndarray:
