@@ -275,9 +275,8 @@ def test_coffee_cup_rim_inner_edge_and_saucer(coffee):
     ann = json.loads((DATA / "coffee_annotation.json").read_text())
     assert len(found) >= 3
     used = set()
-    for name, obj in ann["objects"].items():
-        if not obj.get("detected", True):  # annotated, not yet detected (see below)
-            continue
+    for name in ("rim_outer", "rim_inner", "saucer"):  # coffee_surface: see below
+        obj = ann["objects"][name]
         pts = np.asarray(obj["points"], dtype=float)
         lo, hi = obj.get("band_px", (-obj.get("tolerance_px", 0), obj.get("tolerance_px", 0)))
         mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -297,16 +296,23 @@ def test_coffee_cup_rim_inner_edge_and_saucer(coffee):
     assert np.abs(d).max() <= ann["objects"]["rim_outer"]["tolerance_px"]
 
 
-@pytest.mark.xfail(reason="coffee surface (jagged crema edge, back half only) not detected yet", strict=False)
 def test_coffee_surface(coffee):
-    """The liquid's edge inside the cup (annotated as ``coffee_surface``, ``detected:
-    false``): the issue's "inner edge / the coffee surface" is met by the inner rim (the
-    test above); this records the harder target."""
+    """The liquid's edge inside the cup (annotated as ``coffee_surface``: the back half,
+    its front hidden by the lip) is a detected ellipse of its own (not the rims').  Its
+    crema edge is jagged and, at the upper left, 2-4.7 px outside any ellipse through the
+    rest of it (annotation description): worst annotated point within 5 px, median within
+    1.5 px (measured 4.4 and 0.6 px).  Found from the pair of its two clean side arcs
+    (growing from either one alone drifts along the rough top arcs)."""
     img, found = coffee
-    obj = json.loads((DATA / "coffee_annotation.json").read_text())["objects"]["coffee_surface"]
-    pts = np.asarray(obj["points"], dtype=float)
-    worst = [float(np.abs(_conic_eval(e.u[None], pts)[0]).max()) for e in found]
-    assert min(worst) <= obj["tolerance_px"]
+    objs = json.loads((DATA / "coffee_annotation.json").read_text())["objects"]
+    pts = np.asarray(objs["coffee_surface"]["points"], dtype=float)
+    dist = [np.abs(_conic_eval(e.u[None], pts)[0][0]) for e in found]
+    k = int(np.argmin([d.max() for d in dist]))
+    assert dist[k].max() <= objs["coffee_surface"]["tolerance_px"]
+    assert np.median(dist[k]) <= objs["coffee_surface"]["median_px"]
+    for name in ("rim_outer", "rim_inner"):  # a different ellipse from the rims
+        rim = np.asarray(objs[name]["points"], dtype=float)
+        assert np.abs(_conic_eval(found[k].u[None], rim)[0]).max() > 10
 
 
 # --------------------------------------------------------------------------- motorcycle pair

@@ -4,8 +4,12 @@
 the seeds (K. Kanatani, N. Ohta, "Automatic detection of circular objects by ellipse
 growing", IJIG 4(1), 2004): fit every smooth edge arc, start from each arc whose fit is an
 ellipse, absorb the arcs that agree with the current ellipse (distance and edge direction),
-refit after each step and keep the step only if the fit stays consistent; finally refit
-each ellipse on all the edge points near it with an optimal method (FNS by default:
+refit after each step and keep the step only if the fit stays consistent.  A second pass
+starts hypotheses from pairs of arcs that no accepted ellipse explains and that fit one
+ellipse together (growing from a single arc is greedy and can drift along rough
+neighbours before reaching the far side); their ellipses must be linked by edge evidence
+between the two arcs.  Finally each ellipse is refitted on all the edge points near it
+with an optimal method (FNS by default:
 minimizes the Sampson error ``J``, seed 003 eq. 3.2 / MATH.md sec. 2) and report its error
 bars (first-order covariance = the KCR bound at the estimate, MATH.md sec. 4).
 """
@@ -324,6 +328,14 @@ def detect_ellipses(
         Ordered by covered perimeter (``support * perimeter``), largest first; empty when
         there is no ellipse (never an error for a valid image).
 
+    Notes
+    -----
+    Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
+    remaining arcs (``_seed_pairs``: compatible with one convex curve, their union an
+    ellipse they determine, accepted only where edge points cover at least half of the
+    smaller gap between the two arcs).  The module constants ``MERGE_RATIO``,
+    ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_STD``, ``PAIR_BRIDGE`` ... document the switches.
+
     Examples
     --------
     >>> from geomfit.image.synthetic import random_scene
@@ -356,6 +368,9 @@ def detect_ellipses(
 def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, tol, cosmin,
                   min_seed_turning, min_seed_points, min_axis_ratio, method,
                   edge_sigma) -> list[DetectedEllipse]:
+    """Hypotheses from single arcs, grown and fitted; then hypotheses from pairs of the
+    arcs that no accepted ellipse explains (see :func:`_seed_pairs`), grown and fitted the
+    same way (the ellipses of the first pass keep their edge points)."""
     na = len(arcs.index)
     if na == 0:
         return []
@@ -370,28 +385,63 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     u = np.where(np.isfinite(fit.u), fit.u, np.nan)
     rms = _rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), wts2)
     arc_rms = np.where(np.isfinite(u).all(-1), rms, _line_rms(pts, wts))
+    arc_n = np.array([g.size for g in arcs.index], dtype=float)
     # any conic may start a hypothesis (a short arc near the tip of an elongated ellipse
     # is often best fitted by a hyperbola); only ellipses survive the end.  The axes of a
     # single arc's ellipse are uncertain (a 60-degree arc of a b = 8 px ellipse fits as
     # b = 5.6): seeds need only SEED_AXIS * min_axis, the final fit the full min_axis
-    ok = _valid_conic(u, SEED_AXIS * min_axis, max_axis) & (rms <= max_residual)
-    ok &= (arcs.turning >= min_seed_turning) & (np.array([g.size for g in arcs.index]) >= min_seed_points)
+    shaped = (arcs.turning >= min_seed_turning) & (arc_n >= min_seed_points) & (rms <= max_residual)
+    ok = _valid_conic(u, SEED_AXIS * min_axis, max_axis) & shaped
     seeds = np.flatnonzero(ok)
     if seeds.size > MAX_HYPOTHESES:  # large, busy images: the longest arcs start hypotheses
         seeds = np.sort(seeds[np.argsort(-arcs.length[seeds], kind="stable")[:MAX_HYPOTHESES]])
-    u = u[seeds]
     ucov = (np.where(np.isfinite(fit.cov[seeds]), fit.cov[seeds], 0.0) if BAND_NSIG > 0
-            else np.zeros(u.shape + (6,)))
-    if seeds.size == 0:
-        return []
-    arc_n = np.array([g.size for g in arcs.index], dtype=float)
-    arc_ss = arc_n * arc_rms**2
-    # 2. grow (all hypotheses at once)
+            else np.zeros((seeds.size, 6, 6)))
+    ctx = dict(ep=ep, arcs=arcs, arc_n=arc_n, arc_ss=arc_n * arc_rms**2, min_axis=min_axis,
+               max_axis=max_axis, min_support=min_support, max_residual=max_residual,
+               tol=tol, cosmin=cosmin, min_axis_ratio=min_axis_ratio, method=method,
+               edge_sigma=edge_sigma)
     sx, sn = _arc_samples(arcs, ep)
-    member = np.zeros((seeds.size, na), dtype=bool)
-    member[np.arange(seeds.size), seeds] = True
+    arc_of = np.full(len(ep), -1)
+    for i, g in enumerate(arcs.index):
+        arc_of[g] = i
+    claimed = np.zeros(len(ep), dtype=bool)
+    out: list[DetectedEllipse] = []
+    if seeds.size:
+        member = np.zeros((seeds.size, na), dtype=bool)
+        member[np.arange(seeds.size), seeds] = True
+        member, uu = _grow(member, u[seeds], ucov, sx, sn, **ctx)
+        _accept(member, uu, arc_of, claimed, out, **ctx)
+    # 2. pairs of arcs that no accepted ellipse explains (growing from one arc is greedy:
+    #    it can drift away along rough neighbours before reaching the far side)
+    free = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
+    cand = np.flatnonzero(shaped & free)
+    pairs, upair = _seed_pairs(cand, sx, sn, **ctx)
+    if pairs.shape[0]:
+        member = np.zeros((pairs.shape[0], na), dtype=bool)
+        member[np.arange(pairs.shape[0]), pairs[:, 0]] = True
+        member[np.arange(pairs.shape[0]), pairs[:, 1]] = True
+        member, uu = _grow(member, upair, np.zeros(upair.shape + (6,)), sx, sn, **ctx)
+        # only pairs that growing linked by edge evidence go on to the final fits
+        okv, cen, semi, ang = _valid_ellipse(uu, min_axis, max_axis)
+        for k in np.flatnonzero(okv):
+            pts_k = ep.xy[np.concatenate([arcs.index[a] for a in np.flatnonzero(member[k])])]
+            okv[k] = _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
+                             ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
+        if okv.any():
+            _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
+    out.sort(key=lambda e: -e.support * e.perimeter)
+    return out
+
+
+def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_residual,
+          min_axis, max_axis, **_):
+    """Grow the hypotheses ``member`` (H, A) bool (their arcs), ``u`` (H, 6) conics (all at
+    once): absorb the arcs that agree with the current conic where the refit passes the
+    merge test (:func:`_check_groups`), up to 6 rounds; return the grown ``member, u``."""
+    member, u, ucov = member.copy(), u.copy(), ucov.copy()
     alen = arcs.length
-    active = np.ones(seeds.size, dtype=bool)
+    active = np.ones(member.shape[0], dtype=bool)
     for _round in range(6):
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -439,22 +489,31 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
             active[idx[stuck]] = False
         else:
             active[idx[bad]] = False
+    return member, u
+
+
+def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc_ss, min_axis, max_axis,
+            min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma):
+    """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
+    supported first) and mark their edge points in ``claimed`` (both updated in place)."""
+    alen = arcs.length
     # 3. unique hypotheses, then drop those contained in a bigger one
     _, first = np.unique(member, axis=0, return_index=True)
     keep = np.sort(first)
     member, u = member[keep], u[keep]
+    if pairs is not None:
+        pairs = pairs[keep]
     wlen = member * alen[None, :]
     inter = wlen @ member.T.astype(float)
     size = wlen.sum(-1)
     sub = (inter >= size[:, None] - 1e-9) & (size[None, :] > size[:, None] + 1e-9)
     keep = ~sub.any(-1)
     u, member = u[keep], member[keep]
+    if pairs is not None:
+        pairs = pairs[keep]
     # 4. final optimal fits on all nearby edge points (two passes); a hypothesis whose
     #    gathered points are not consistent with its own arcs (the merge test) falls
     #    back to the points of its arcs
-    arc_of = np.full(len(ep), -1)
-    for i, g in enumerate(arcs.index):
-        arc_of[g] = i
     pooled = np.sqrt((member @ arc_ss) / (member @ arc_n))
     limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
     mgroups = [np.concatenate([arcs.index[a] for a in np.flatnonzero(m)]) for m in member]
@@ -471,10 +530,12 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
         g = groups[k] if good0[k] else mgroups[k]
         okv[k] = _support(cen[k], semi[k], ang[k], ep.xy[g]) >= 0.7 * min_support
     if not okv.any():
-        return []
+        return
     sel = np.flatnonzero(okv)
     u, good0, rms0, limit = u[sel], good0[sel], rms0[sel], limit[sel]
     mgroups = [mgroups[k] for k in sel]
+    if pairs is not None:
+        pairs = pairs[sel]
     tol_s = np.clip(3.0 * rms0, 0.75, tol)
     groups = _gather(u, ep, tol_s, cosmin, arc_of, arc_n)
     groups = [g if (ok0 and g.size >= 6) else mg for g, mg, ok0 in zip(groups, mgroups, good0)]
@@ -499,10 +560,11 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
         sup = _support(cen[0], semi[0], ang[0], ep.xy[gk])
         if sup < min_support:
             continue
+        if pairs is not None and _bridge(cen[0], semi[0], ang[0], ep.xy[arcs.index[pairs[k, 0]]],
+                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk]) < PAIR_BRIDGE:
+            continue
         cands.append((sup * _perimeter(*semi[0]), k, sup, cen[0], semi[0], float(ang[0])))
     cands.sort(key=lambda t: -t[0])
-    claimed = np.zeros(len(ep), dtype=bool)
-    out: list[DetectedEllipse] = []
     for _, k, sup, cen, semi, ang in cands:
         fk, rk, g = fits[k]
         if claimed[g].mean() > MAX_CLAIMED or any(_similar(cen, semi, e) for e in out):
@@ -516,7 +578,40 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                 points=ep.xy[g].copy(), support=sup, residual=rk, fit=fk,
             )
         )
-    return out
+
+
+def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray) -> float:
+    """Fraction of the smaller angular gap between two arcs ``pa``, ``pb`` on an ellipse
+    that the points ``pts`` cover (bins as in :func:`_support`, arc-length weighted; 1 when
+    the arcs leave no gap on one side)."""
+    a, b = float(semi[0]), float(semi[1])
+    nb = int(max(36, np.ceil(_perimeter(a, b) / 3.0)))
+    ct, st = np.cos(angle), np.sin(angle)
+    tc = (np.arange(nb) + 0.5) / nb * 2 * np.pi - np.pi
+    wt = np.hypot(a * np.sin(tc), b * np.cos(tc))
+
+    def hit(p):
+        dx, dy = p[:, 0] - center[0], p[:, 1] - center[1]
+        t = np.arctan2((-st * dx + ct * dy) / b, (ct * dx + st * dy) / a)
+        h = np.zeros(nb, dtype=bool)
+        h[np.floor((t + np.pi) / (2 * np.pi) * nb).astype(int) % nb] = True
+        return h
+
+    ends = hit(pa) | hit(pb)
+    # the circular runs of bins between the arcs (a bin ends a run where the arcs are)
+    lab = np.cumsum(np.roll(ends, -int(np.argmax(ends))))  # run id, starting at an arc bin
+    free = ~np.roll(ends, -int(np.argmax(ends)))
+    if free.sum() == 0:
+        return 1.0
+    covered = np.roll(hit(pts), -int(np.argmax(ends)))
+    w = np.roll(wt, -int(np.argmax(ends)))
+    runs = np.unique(lab[free])
+    if runs.size < 2:  # the arcs are adjacent on one side: nothing to bridge
+        return 1.0
+    size = np.array([w[free & (lab == r)].sum() for r in runs])
+    r = runs[int(np.argmin(size))]
+    sel = free & (lab == r)
+    return float(w[sel & covered].sum() / w[sel].sum())
 
 
 def _correlation_length(sigma: float) -> float:
@@ -591,6 +686,118 @@ BAND_NSIG = 0.0
 #: min_axis (the final fit must reach min_axis): with 1.0, small elongated ellipses
 #: (b = 8, a = 15-18) were lost because their best arc alone fits with b < 6
 SEED_AXIS = 0.5
+#: second pass (``_seed_pairs``): at most MAX_PAIRS pairs of arcs that no accepted ellipse
+#: explains start hypotheses; the two arcs' mean directions from the centre of their union
+#: ellipse differ by >= PAIR_GAP degrees (neighbouring arcs are grown anyway), and that
+#: ellipse is determined by them: standard errors of its centre and semi-axes <= PAIR_STD
+#: times its semi-minor axis (two short arcs far apart fit many ellipses)
+MAX_PAIRS = 200
+PAIR_GAP = 90.0
+PAIR_STD = 0.02
+#: ... and a pair's ellipse is kept only if its edge points cover >= PAIR_BRIDGE of the
+#: smaller angular gap between the two arcs (``_bridge``): the arcs are linked by edge
+#: evidence.  On the coffee photograph the surface covers 0.6 of its gap, the five
+#: spurious pair ellipses (saucer, spoon, cup body) 0-0.27
+PAIR_BRIDGE = 0.5
+
+
+def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, min_axis,
+                max_axis, max_points: int = 60, **_):
+    """Pairs of the arcs ``seeds`` that lie on one ellipse.
+
+    Growing from one arc is greedy: the conic of a single arc is reliable only near it, so
+    the arcs next to it are absorbed first, and where those are rough (a jagged edge) the
+    fit can drift away from the arcs on the far side of the ellipse (the coffee surface:
+    from either side arc the growth reaches the crema arcs at the top and ends as a
+    990 x 260 conic).  A pair of arcs far apart pins the ellipse down from the start.  A
+    pair qualifies when
+
+    1. the two arcs are compatible with one convex curve of one polarity: the samples of
+       each arc lie on the inner side of the other's tangent lines (within ``tol`` plus
+       10% of the distance, for the uncertainty of the tangent directions), and both
+       have the brighter side outside (or both inside);
+    2. their union fit (HyperLS, one batched call, at most ``max_points`` points per arc)
+       is an ellipse within the axis bounds that passes the merge test of
+       :func:`_check_groups` (RMS within ``MERGE_RATIO`` of the pooled RMS of the two arcs
+       fitted alone, >= 90% of the points within ``tol``);
+    3. the arcs lie apart on it (``PAIR_GAP``) and determine it (``PAIR_STD``).
+
+    Parameters
+    ----------
+    seeds : (S,) int
+        Candidate arcs.
+    sx, sn : (A, K, 2)
+        Samples of every arc and their edge normals (:func:`_arc_samples`).
+    ep, arcs, arc_n, arc_ss, tol, max_residual, min_axis, max_axis
+        As in :func:`_grow_and_fit` (``arc_ss``: per arc, points x squared RMS).
+    max_points : int
+        Points per arc in the union fits.
+
+    Returns
+    -------
+    pairs : (P, 2) int
+        Arc indices, at most ``MAX_PAIRS``, best determined first.
+    u : (P, 6)
+        The union conics.
+    """
+    empty = np.zeros((0, 2), dtype=int), np.zeros((0, 6))
+    ns = seeds.size
+    if ns < 2 or MAX_PAIRS <= 0:
+        return empty
+    x, nrm = sx[seeds], sn[seeds]  # (S, K, 2)
+    cen = x.mean(1)
+    sgn = np.sign(np.sum((cen[:, None, :] - x) * nrm, (-1, -2)))  # one side per arc
+    nin = (nrm * sgn[:, None, None])[:, 1:-1]  # inner normals at the interior samples
+    xt = x[:, 1:-1]
+    # d[i, j, k, m]: signed distance of sample m of arc j inside tangent k of arc i
+    diff = x[None, :, None, :, :] - xt[:, None, :, None, :]
+    d = np.sum(diff * nin[:, None, :, None, :], -1)
+    dist = np.sqrt(np.sum(diff * diff, -1))
+    inside = (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
+    compat = inside & inside.T & (sgn[:, None] == sgn[None, :])
+    ii, jj = np.nonzero(np.triu(compat, 1))
+    if ii.size == 0:
+        return empty
+    a, b = seeds[ii], seeds[jj]
+    groups = []
+    for p, q in zip(a, b):
+        gp, gq = arcs.index[p], arcs.index[q]
+        if gp.size > max_points:
+            gp = gp[np.linspace(0, gp.size - 1, max_points).round().astype(int)]
+        if gq.size > max_points:
+            gq = gq[np.linspace(0, gq.size - 1, max_points).round().astype(int)]
+        groups.append(np.concatenate([gp, gq]))
+    pooled = np.sqrt((arc_ss[a] + arc_ss[b]) / (arc_n[a] + arc_n[b]))
+    pts, wts = _padded(groups, ep.xy)
+    fit = _fit_batch(pts, wts, "hyper_ls")
+    up = np.where(np.isfinite(fit.u), fit.u, 0.0)
+    res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
+    rms = _rms(np.where(np.isfinite(res), res, 0.0), wts)
+    with np.errstate(invalid="ignore"):
+        within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
+    limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
+    oke, ce, se, ae = _valid_ellipse(up, min_axis, max_axis)
+    okp = oke & fit.ok & (rms <= limit) & (within >= 0.9)
+    # the two arcs must lie apart on the ellipse (neighbouring arcs are grown anyway)
+    ct, st = np.cos(ae)[:, None], np.sin(ae)[:, None]
+    mean_dir = []
+    for arr in (sx[a], sx[b]):
+        dx, dy = arr[..., 0] - ce[:, :1], arr[..., 1] - ce[:, 1:]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.arctan2((-st * dx + ct * dy) / se[:, 1:], (ct * dx + st * dy) / se[:, :1])
+        mean_dir.append(np.exp(1j * t).mean(-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gap = np.abs(np.angle(mean_dir[0] / mean_dir[1]))
+        # ... and determine it: standard errors of the centre and semi-axes <= PAIR_STD b
+        es = fit.ellipse_std
+        rel = np.maximum(np.hypot(es[:, 0], es[:, 1]), es[:, 2:4].max(-1)) / se[:, 1]
+    okp &= (gap >= np.deg2rad(PAIR_GAP)) & (rel <= PAIR_STD)
+    sel = np.flatnonzero(okp)
+    if sel.size == 0:
+        return empty
+    sel = sel[np.argsort(rel[sel], kind="stable")]
+    sel = sel[:MAX_PAIRS]
+    return np.stack([a[sel], b[sel]], 1), up[sel]
 
 
 def _line_rms(pts: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -602,7 +809,7 @@ def _line_rms(pts: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[:, 0], 0.0, None))
 
 
-def _check_groups(groups, pooled, ep, tol, max_residual, min_axis, max_axis):
+def _check_groups(groups, pooled, ep, tol, max_residual, min_axis, max_axis, want_ratio=False):
     """Fit each index group; ok where the fit is a valid conic with RMS <= max_residual
     and consistent with the ``pooled`` RMS of its arcs, >= 90% of the points within tol."""
     pts, wts = _padded(groups, ep.xy, max_points=300)
@@ -615,6 +822,8 @@ def _check_groups(groups, pooled, ep, tol, max_residual, min_axis, max_axis):
         within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
     limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
     okv &= (rms <= limit) & (within >= 0.9)
+    if want_ratio:
+        return okv, u, rms / limit
     if BAND_NSIG > 0:
         cov = np.where(np.isfinite(fit.cov), fit.cov, 0.0)
     else:  # the band is off: skip the covariances
