@@ -182,6 +182,70 @@ def test_fast_refit_matches_registered_method(scene, method):
     assert np.linalg.norm(u_fast - u_ref) < 1e-6
 
 
+def test_masked_refit_matches_fast_refit(scene):
+    """FundamentalEstimator.refit_masked_u (points embedded once, normalized over all
+    of them) reaches the same FNS fixed point and rank-2 projection as fast_refit_u on
+    the selected points, and refuses what it does not implement."""
+    m = FundamentalModel()
+    rng = np.random.default_rng(26)
+    d = scene.data + rng.standard_normal(scene.data.shape)
+    d[:40] = rng.uniform(0, 600, (40, 4))
+    mask = np.ones(d.shape[0], bool)
+    mask[:40] = False
+    est = FundamentalEstimator(m)
+    prep = est.prepare(d)
+    u0 = geomfit.fit(m, d[mask][::5], "fns").u
+    a = est.fast_refit_u(d[mask], "fns", u0=u0, max_iter=100, tol=1e-13)
+    b = est.refit_masked_u(prep, mask, "fns", u0=u0, max_iter=100, tol=1e-13)
+    assert np.linalg.norm(a - b * np.sign(a @ b)) < 1e-8
+    assert abs(float(m.constraints(b)[0])) < 1e-12
+    assert est.refit_masked_u(prep, mask, "taubin", u0=u0) is None
+    assert est.refit_masked_u(prep, mask, "fns", u0=None) is None
+    few = np.zeros(d.shape[0], bool)
+    few[50:57] = True
+    assert est.refit_masked_u(prep, few, "fns", u0=u0) is None
+
+
+def test_rank2_refit_matches_direct(scene):
+    """FundamentalEstimator.refit_rank2_u (plain-numpy LM on the rank-2 chart) minimizes
+    the weighted Sampson error on the rank-2 manifold as the registered direct does."""
+    m = FundamentalModel()
+    rng = np.random.default_rng(27)
+    d = scene.data + rng.standard_normal(scene.data.shape)
+    w = rng.uniform(0.2, 1.0, d.shape[0])
+    w[:30] = 0.0
+    d[:30] = rng.uniform(0, 600, (30, 4))
+    est = FundamentalEstimator(m)
+    u0 = geomfit.fit(m, d[30:][::4], "fns").u
+    ref = geomfit.fit(m, d, "direct", weights=w, u0=u0, tol=1e-12).u
+    u = est.refit_rank2_u(est.prepare(d), w, u0, tol=1e-12)
+    assert np.linalg.norm(u - ref * np.sign(u @ ref)) < 1e-8
+    assert est.refit_rank2_u(est.prepare(d), w, np.full(9, np.nan)) is None
+
+
+def test_large_problem_paths_reproducible():
+    """N >= PREEMPT_MIN_POINTS: preemptive scoring, masked LO refits and the plain-numpy
+    influence-bound fits; the same seed gives the same result, and the fit is good."""
+    from geomfit.robust import _core
+    from geomfit.synth.scenes import two_planes_scene
+
+    sc = two_planes_scene((20, 25))
+    n = sc.data.shape[0]
+    assert n >= _core.PREEMPT_MIN_POINTS
+    rng = np.random.default_rng(28)
+    d = sc.data + rng.standard_normal(sc.data.shape)
+    out = rng.choice(n, n // 3, replace=False)
+    d[out] = rng.uniform(0, 600, (out.size, 4))
+    r1 = geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=3.0, rng=5)
+    r2 = geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=3.0, rng=5)
+    assert np.array_equal(r1.u, r2.u) and np.array_equal(r1.inliers, r2.inliers)
+    truth = np.ones(n, bool)
+    truth[out] = False
+    assert np.sum(r1.inliers & truth) / truth.sum() > 0.99
+    assert np.sum(r1.inliers & ~truth) / r1.n_inliers < 0.02
+    assert bool(r1.ok) and r1.stop_reason == "converged"
+
+
 def test_leverages_sum_to_dof(scene):
     from geomfit.robust.estimators import leverages
 

@@ -38,6 +38,21 @@ LO_STEPS = 3
 #: threshold 1 px: ``leafs`` (56 inliers) 1.03 -> 3.5 px, ``kampa`` (73) 0.83 -> 1.9 px
 #: validation error with the bound applied)
 INFLUENCE_MIN_DOF = 20
+#: step tolerance (unit ``u``) of the estimator's ``refit_rank2_u`` in _bounded_influence:
+#: the core fit (only classifies; 1e-6 instead of 1e-8 saves 2-3 LM steps) and the fit on
+#: the final inliers and weights that starts the final refit (from there EFNS stops after
+#: one iteration and one LM step: about 8 ms less at N = 1000 than from the consensus model)
+CORE_TOL = 1e-6
+FINAL_START_TOL = 1e-6
+#: preemptive scoring (see _consensus): on problems of at least PREEMPT_MIN_POINTS points,
+#: every candidate of a batch is first scored on PREEMPT_POINTS fixed random points and
+#: only its PREEMPT_KEEP best are scored on all points.  The subset is drawn from
+#: ``default_rng(N)``, not from the caller's generator, so the minimal samples stay the
+#: ones drawn without preemption (measured: the same RMS error, recall and precision as
+#: scoring every candidate on all points, two-planes scene N = 300 / 1000, 30 / 50%)
+PREEMPT_MIN_POINTS = 300
+PREEMPT_POINTS = 100
+PREEMPT_KEEP = 8
 #: see _consensus: a batch's best candidate is locally optimized when it has at least this
 #: fraction of the current best model's inliers
 LO_SUPPORT = 0.5
@@ -253,16 +268,26 @@ class _Consensus:
     reason: str
     log10_nfa: float
     weights: np.ndarray | None = None
+    #: start of the final refit when not ``u`` (the core fit of _bounded_influence)
+    start: np.ndarray | None = None
 
 
-def _refit_u(est, x, mask, method, u0):
-    """Unit ``u`` of a refit on ``x[mask]`` (None if it failed)."""
-    xm = x[mask]
-    if xm.shape[0] <= est.sample_size:
-        return None
+def _refit_u(est, x, mask, method, u0, prep=None):
+    """Unit ``u`` of a refit on ``x[mask]`` (None if it failed); ``prep`` (the
+    estimator's prepared data of ``x``) lets an estimator with ``refit_masked_u`` refit
+    without re-embedding the points."""
     small = getattr(est, "small_lo_method", None)
     if small and method == est.lo_method and x.shape[0] < est.small_lo_max:
         method = small
+    elif prep is not None and getattr(est, "fast_lo", False) and hasattr(est, "refit_masked_u"):
+        if int(np.count_nonzero(mask)) <= est.sample_size:
+            return None
+        u = est.refit_masked_u(prep, mask, method, u0)
+        if u is not None:
+            return u
+    xm = x[mask]
+    if xm.shape[0] <= est.sample_size:
+        return None
     if hasattr(est, "refit_u"):
         return est.refit_u(xm, method, u0=u0)
     f = est.refit(xm, np.ones(xm.shape[0]), method, u0=u0)
@@ -271,7 +296,8 @@ def _refit_u(est, x, mask, method, u0):
     return np.asarray(f.u, dtype=float).reshape(-1)
 
 
-def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULTIPLIER, steps=LO_STEPS):
+def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULTIPLIER, steps=LO_STEPS,
+               known=None):
     """Local optimization (LO-RANSAC; Chum, Matas & Kittler 2003; Lebeda, Matas & Chum 2012).
 
     (a) "Iterative" LO: refit with ``method`` on the points with ``d <= k t`` for
@@ -279,12 +305,17 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
     previous refit's distances; this lets a model fitted to part of a structure (a
     minimal sample bunched on a short arc) extend to all of it.  (b) Then refit on the
     inliers ``d <= t`` of the best model so far while that lowers the loss (at most
-    ``iters`` refits).  Every refit is scored at ``t``; the best model is kept.
+    ``iters`` refits), stopping early when the inlier set is the one of the previous
+    refit (the next refit would only polish the same fit) or ``known``, the inliers of
+    the best model of the whole search (the refits would lead back to that model; at
+    N = 1000, 30% clutter, these two rules save about a fifth of the refits with
+    identical results).  Every refit is scored at ``t``; the best model is kept.
+    ``prep`` goes to :func:`_refit_u` (the estimator's ``refit_masked_u``).
     """
     ks = np.linspace(mult, 1.0, steps) if steps > 1 and mult > 1 else np.array([])
     ui, ri = u, r
     for k in ks:
-        un = _refit_u(est, x, ri <= k * t, method, ui)
+        un = _refit_u(est, x, ri <= k * t, method, ui, prep)
         if un is None:
             break
         ui = un
@@ -292,8 +323,15 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
         li = float(_loss(ri[None], t, scoring)[0])
         if li < loss:
             u, loss, r = ui, li, ri
+    prev = None
     for _ in range(iters):
-        un = _refit_u(est, x, r <= t, method, u)
+        m = r <= t
+        if prev is not None and np.array_equal(m, prev):
+            break
+        if known is not None and np.array_equal(m, known):
+            break
+        prev = m
+        un = _refit_u(est, x, m, method, u, prep)
         if un is None:
             break
         rn = est.residuals(un[None], prep)[0]
@@ -311,6 +349,9 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
     if n < s:
         return _Consensus(None, np.zeros(n, bool), 0, 0, "too_few_points", math.nan)
     prep = est.prepare(x)
+    pre = None
+    if n >= PREEMPT_MIN_POINTS:
+        pre = est.prepare(x[np.sort(np.random.default_rng(n).choice(n, PREEMPT_POINTS, replace=False))])
     eta = float(getattr(est, "sample_efficiency", 1.0))
     best_u = None
     best_loss = math.inf
@@ -337,6 +378,10 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
         if cand.shape[0] == 0:
             continue
         n_cand += cand.shape[0]
+        if pre is not None and cand.shape[0] > PREEMPT_KEEP:
+            # preemptive scoring: all candidates on the point subset, the best few on all
+            ls = _loss(est.residuals(cand, pre), t, scoring)
+            cand = cand[np.argsort(ls, kind="stable")[:PREEMPT_KEEP]]
         r = est.residuals(cand, prep)
         loss = _loss(r, t, scoring)
         j = int(np.argmin(loss))
@@ -350,7 +395,8 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
         if better or cand_lo:
             uj, lj, rj = cand[j], float(loss[j]), r[j]
             if lo:
-                uj, lj, rj = _local_opt(est, x, prep, uj, lj, rj, t, scoring, lo_method, lo_iterations)
+                uj, lj, rj = _local_opt(est, x, prep, uj, lj, rj, t, scoring, lo_method, lo_iterations,
+                                        known=None if best_r is None else best_r <= t)
             if lj < best_loss:
                 best_u, best_loss, best_r = uj, lj, rj
                 needed = _trials_needed(int(np.sum(best_r <= t)), n, s, confidence, eta)
@@ -361,14 +407,17 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
     if significance and not lnfa < 0:
         return _Consensus(best_u, np.zeros(n, bool), trials, n_cand, "no_consensus", lnfa)
     reason = "converged" if max(needed, min_trials) <= trials else "max_trials"
-    weights = None
+    weights = start = None
     if influence is not None:
-        mask, weights = _bounded_influence(est, x, prep, mask, t, getattr(est, "core_method", None) or lo_method, best_u, influence)
-    return _Consensus(best_u, mask, trials, n_cand, reason, lnfa, weights)
+        mask, weights, start = _bounded_influence(
+            est, x, prep, mask, t, getattr(est, "core_method", None) or lo_method, best_u, influence
+        )
+    return _Consensus(best_u, mask, trials, n_cand, reason, lnfa, weights, start)
 
 
 def _bounded_influence(est, x, prep, mask, t, method, u0, c):
-    """Final inliers and weights with the influence of every point bounded (step 6).
+    """Final inliers, weights and start of the final refit with the influence of every
+    point bounded (step 6).
 
     1. Leverages ``h_a`` of the points of the consensus set ``S`` under the consensus
        model ``u0`` (:func:`~geomfit.robust.estimators.leverages`; ``sum h = dof``).
@@ -390,19 +439,31 @@ def _bounded_influence(est, x, prep, mask, t, method, u0, c):
        clutter), and it limits the damage of the clutter points that remain
        indistinguishable (in the band of every fit the inliers allow).
 
-    Returns ``(mask, weights)`` (N,) with ``weights > 0`` exactly on ``mask``.
+    When ``method`` is ``direct`` and the estimator has ``refit_rank2_u`` (the same
+    rank-2 Levenberg-Marquardt in plain numpy on the prepared points, no
+    :func:`geomfit.fit` set-up: about 3x cheaper), the core is fitted by it to
+    :data:`CORE_TOL`, and the weighted points of step 3 are fitted by it once more to
+    :data:`FINAL_START_TOL`: the start of the final refit, which then converges at once.
+
+    Returns ``(mask, weights, start)``: (N,) with ``weights > 0`` exactly on ``mask``,
+    and the start (n,) of the final refit (None: the consensus model).
     """
     from .estimators import leverages
 
     model = est.model
     dof = int(getattr(model, "dof", model.n - 1))
     if int(mask.sum()) < INFLUENCE_MIN_DOF * dof:
-        return mask, mask.astype(float)
+        return mask, mask.astype(float), None
     u_s = u0
     h = leverages(model, x, u_s, mask)
     core = mask & (h <= c * dof / mask.sum())
+    u_c = None
     if int(core.sum()) > 2 * est.sample_size and not np.array_equal(core, mask):
-        u_c = _refit_u(est, x, core, method, u_s)
+        fast = getattr(est, "refit_rank2_u", None) if method == "direct" else None
+        if fast is not None:
+            u_c = fast(prep, core.astype(float), u_s, tol=CORE_TOL)
+        if u_c is None:
+            u_c = _refit_u(est, x, core, method, u_s)
         if u_c is not None:
             rc = est.residuals(u_c[None], prep)[0]
             new = core | (rc <= t)
@@ -413,7 +474,11 @@ def _bounded_influence(est, x, prep, mask, t, method, u0, c):
         w = np.minimum(1.0, c * dof / (mask.sum() * h))
     w = np.where(mask & np.isfinite(w), w, 0.0)
     w = np.where(mask & ~(w > 0), 1.0, w)
-    return mask, w
+    if method == "direct" and hasattr(est, "refit_rank2_u"):
+        u_f = est.refit_rank2_u(prep, w, u_s if u_c is None else u_c, tol=FINAL_START_TOL)
+        if u_f is not None:
+            u_c = u_f
+    return mask, w, u_c
 
 
 def _check_params(threshold, scoring, confidence, min_trials, max_trials, batch_size, lo_iterations):
@@ -470,15 +535,19 @@ def ransac(
        distinct points), drop degenerate ones (``model.degenerate``), solve all the
        others in one vectorized call (``model.solve``, several candidates each with a
        validity mask) and compute the residuals of all points to all candidates at once
-       (``model.residuals``: Sampson distances in pixels).
+       (``model.residuals``: Sampson distances in pixels).  On problems of at least
+       ``PREEMPT_MIN_POINTS = 300`` points the candidates are first scored on 100 fixed
+       random points and only the 8 best of each batch on all (preemptive scoring).
     2. **Scoring** of every candidate, ``d_a`` the distances, ``t`` the threshold:
        ``"msac"`` (default) minimizes ``sum_a min(d_a^2, t^2)`` (Torr & Zisserman 2000);
        ``"ransac"`` maximizes ``#{d_a <= t}`` (Fischler & Bolles 1981; ties broken by
        MSAC); ``"lmeds"`` minimizes ``median_a d_a^2`` (Rousseeuw 1984; inliers are
        still ``d_a <= t``).
     3. **Local optimization** (Chum, Matas & Kittler 2003): whenever a batch improves
-       the best model, refit on its inliers with ``lo_method`` and re-score; keep the
-       refit while it improves (at most ``lo_iterations`` refits).
+       the best model (or its best candidate has at least ``LO_SUPPORT`` times the best
+       model's inliers), refit on its inliers with ``lo_method`` and re-score; keep the
+       refit while it improves and its inlier set changes (at most ``lo_iterations``
+       refits; see :func:`_local_opt`).
     4. **Adaptive stopping**: after each improvement the number of trials needed is
        ``log(1 - confidence) / log(1 - w^s)``, ``w`` the best model's inlier ratio;
        the loop stops when that many (at least ``min_trials``, at most ``max_trials``)
@@ -613,6 +682,7 @@ def ransac(
     masks = np.zeros((p, npts), dtype=bool)
     wts = None if influence is None else np.zeros((p, npts))
     model_u = np.full((p, n), np.nan)
+    start_u = np.full((p, n), np.nan)
     n_trials = np.zeros(p, dtype=int)
     n_cand = np.zeros(p, dtype=int)
     lnfa = np.full(p, np.nan)
@@ -631,6 +701,8 @@ def ransac(
             wts[i, fidx] = c.weights
         if c.u is not None:
             model_u[i] = c.u
+        if c.start is not None:
+            start_u[i] = c.start
         n_trials[i], n_cand[i], lnfa[i], reasons[i] = c.n_trials, c.n_candidates, c.log10_nfa, c.reason
 
     found = np.isin(reasons, ("converged", "max_trials"))
@@ -656,7 +728,8 @@ def ransac(
         # inliers and weights settled by _bounded_influence: one final fit, no update
         method = fin_m if refit else lo_m
         wts = np.where(masks, np.where(wts > 0, wts, 1.0), 0.0)
-        final = _compact_refit(est, xf, masks, method, u0, weights=wts)
+        u0f = np.where(np.isfinite(start_u).all(axis=-1)[:, None], start_u, u0)
+        final = _compact_refit(est, xf, masks, method, u0f, weights=wts)
     # (a) settle the inlier set with the cheap LO method (rounds of refit + update)
     elif refit and int(final_rounds) > 2:
         for _ in range(int(final_rounds) - 2):

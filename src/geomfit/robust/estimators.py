@@ -22,6 +22,7 @@ identity point covariance), computed from the model's ``embed`` and ``jacobian_r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -47,6 +48,9 @@ FAST_METHODS = ("taubin", "fns")
 FAST_MAX_ITER = 20
 #: ... when started from a previous model (``u0``: local optimization)
 FAST_MAX_ITER_U0 = 3
+#: FNS iterations of one LO refit by :meth:`FundamentalEstimator.refit_masked_u` (from
+#: the previous model; see :class:`FundamentalEstimator`)
+LO_FNS_ITER = 2
 
 
 @runtime_checkable
@@ -418,11 +422,16 @@ class FundamentalEstimator(MinimalSolverEstimator):
     Samples with a repeated point in either image are rejected before solving; the
     solvers reject rank-deficient systems.
 
-    Local optimization uses ``fns`` + SVD rank-2 correction through the plain-numpy
-    :meth:`~MinimalSolverEstimator.fast_refit_u` (about 1-2 ms a refit at N = 1000
-    instead of 12 for ``direct``); the constrained ``direct`` (LM on the rank-2 manifold)
-    fits the core of the influence-bound step (``core_method``), where FNS + rank 2
-    classified worse (two-planes scene, N = 300, 50% clutter: 1.22 vs 1.10 x KCR).
+    Local optimization uses ``fns`` + SVD rank-2 correction in plain numpy on the points
+    embedded once by :meth:`prepare` (:meth:`refit_masked_u`, ``LO_FNS_ITER = 2`` FNS
+    iterations from the previous model: about 0.4 ms a refit at N = 1000, against
+    1.5 ms for :meth:`~MinimalSolverEstimator.fast_refit_u`, which re-embeds the points,
+    and 12 ms for ``direct``; 2 rather than 3 iterations: the same accuracy on the
+    two-planes scene and kusvod2, the LO loop refits again anyway).  The constrained
+    ``direct`` (LM on the rank-2 manifold) fits the core of the influence-bound step
+    (``core_method``; by :meth:`refit_rank2_u`, the same LM in plain numpy), where
+    FNS + rank 2 classified worse (two-planes scene, N = 300, 50% clutter: 1.22 vs
+    1.10 x KCR).
 
     ``deletion_residuals = True``: clutter correspondences that fall in the epipolar band
     of a first fit far from the inliers (high leverage) pull it; judging the final inliers
@@ -475,14 +484,122 @@ class FundamentalEstimator(MinimalSolverEstimator):
         return solvers.repeated_points(samples[..., :2]) | solvers.repeated_points(samples[..., 2:])
 
     def prepare(self, x: np.ndarray) -> _EpipolarData:
-        """Homogeneous points ``(x, y, f0)``, ``(x', y', f0)`` for :meth:`residuals`."""
+        """Homogeneous points ``(x, y, f0)``, ``(x', y', f0)`` for :meth:`residuals`, and
+        the same points similarity-normalized once (over all finite points, as
+        :meth:`FundamentalModel.similarity_normalize`) for :meth:`refit_masked_u`."""
         x = np.asarray(x, dtype=float)
         fin = np.isfinite(x).all(axis=-1)
         xs = np.where(fin[:, None], x, 0.0)
-        one = np.full(x.shape[0], self.model.f0)
+        f0 = self.model.f0
+        one = np.full(x.shape[0], f0)
         a = np.stack([xs[:, 0], xs[:, 1], one])  # (3, N)
         b = np.stack([xs[:, 2], xs[:, 3], one])
-        return _EpipolarData(a=a, b=b, fin=fin)
+        w = fin.astype(float)
+        if not np.any(fin):
+            return _EpipolarData(a=a, b=b, fin=fin)
+        c = w @ xs / w.sum()
+        d = (xs - c) * w[:, None]
+        rms = math.sqrt(float(np.sum(d * d)) / (2.0 * w.sum()))
+        s = rms / f0 if rms > 0 else 1.0
+        # P = (x_n / f0, y_n / f0, 1) in each image, x_n = (x - c) / s: P = H p / f0
+        p1 = np.ones((x.shape[0], 3))
+        p2 = np.ones((x.shape[0], 3))
+        p1[:, :2] = d[:, :2] / (s * f0)
+        p2[:, :2] = d[:, 2:] / (s * f0)
+        h1, h2 = _hmat(c[0], c[1], s, f0), _hmat(c[2], c[3], s, f0)
+        xi = (p1[:, :, None] * p2[:, None, :]).reshape(-1, 9)  # (P1 (x) P2): xi / f0^2
+        return _EpipolarData(a=a, b=b, fin=fin, pp=np.concatenate([p1, p2], axis=1), xi=xi,
+                             h1=h1, h2=h2, h1i=np.linalg.inv(h1), h2i=np.linalg.inv(h2))
+
+    def refit_masked_u(self, prepared: _EpipolarData, mask: np.ndarray, method: str,
+                       u0: np.ndarray | None = None, max_iter: int | None = None,
+                       tol: float = 1e-8) -> np.ndarray | None:
+        """The LO refit of :meth:`~MinimalSolverEstimator.fast_refit_u` (``fns`` from
+        ``u0``, then SVD rank 2 in the coordinates normalized on the ``mask`` points) on
+        the points ``mask`` (N,) of the prepared data, without re-embedding them.
+
+        Parameters
+        ----------
+        prepared : _EpipolarData
+            :meth:`prepare` of all points.
+        mask : (N,) bool
+        method : str
+            Only ``"fns"`` is implemented here.
+        u0 : (9,), optional
+            Start (pixels); required.
+        max_iter : int, optional
+            FNS iterations (default :data:`LO_FNS_ITER`).
+        tol : float
+            FNS step tolerance.
+
+        Returns
+        -------
+        (9,) unit rank-2 ``u`` in pixels, or None if it failed, or when ``method`` is not
+        ``fns`` or there is no ``u0`` (the caller then falls back on :meth:`refit_u`).
+
+        Notes
+        -----
+        The points were normalized once by :meth:`prepare` (over all points); FNS runs in
+        those coordinates (its fixed point, the Sampson-error minimum, does not depend on
+        the similarity normalization, which has one scale for both images), its moment
+        matrices from the per-point homogeneous vectors (``L`` from two 3 x 3 moments,
+        the structure of :meth:`FundamentalModel.v0_sum`).  The rank-2 projection, which
+        does depend on the coordinates, is done after mapping ``F`` to the coordinates
+        normalized on the ``mask`` points, as :meth:`fast_refit_u` does (run to
+        convergence, both give the same ``u`` to 1e-11).
+        """
+        if method != "fns" or u0 is None or prepared.xi is None or not np.isfinite(u0).all():
+            return None
+        if max_iter is None:
+            max_iter = LO_FNS_ITER
+        sel = np.flatnonzero(mask & prepared.fin)
+        nw = sel.size
+        if nw <= self.sample_size:
+            return None
+        pp, xi = prepared.pp[sel], prepared.xi[sel]  # pp = (P1, P2) (M, 6)
+        p1, p2 = pp[:, :3], pp[:, 3:]
+        u0 = np.asarray(u0, dtype=float)
+        with np.errstate(all="ignore"):
+            # F_g = H1^-T F H2^-1 in the prepared coordinates (F = H1^T F_g H2)
+            fg = (prepared.h1i.T @ u0.reshape(3, 3) @ prepared.h2i).reshape(9)
+            un = fg / math.sqrt(float(fg @ fg))
+            for _ in range(max_iter):
+                fm = un.reshape(3, 3)
+                l2 = p2 @ fm.T  # rows (F P2)^T
+                l1 = p1 @ fm  # rows (F^T P1)^T
+                q = l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2
+                if not q.min() > 0:
+                    break
+                wgt = 1.0 / q
+                r = xi @ un
+                mx = (xi * wgt[:, None]).T @ xi
+                cc = wgt * wgt * r * r
+                ss = (pp * cc[:, None]).T @ pp  # S1, S2 on the diagonal blocks
+                lx = (_L_FROM_S @ np.concatenate([ss[:3, :3].reshape(9), ss[3:, 3:].reshape(9)])).reshape(9, 9)
+                ev, vec = np.linalg.eigh(mx - lx)
+                new = vec[:, int(np.argmin(np.abs(ev)))]
+                if new @ un < 0:
+                    new = -new
+                dlt = new - un
+                un = new
+                if float(dlt @ dlt) < tol * tol:
+                    break
+            # rank 2 in the coordinates normalized on the mask points (P_s = G P)
+            cm = pp.mean(axis=0)
+            dd = pp[:, [0, 1, 3, 4]] - cm[[0, 1, 3, 4]]
+            sr = math.sqrt(float(np.sum(dd * dd)) / (2.0 * nw))
+            sr = sr if sr > 0 else 1.0
+            g1, g2 = _hmat(cm[0], cm[1], sr, 1.0), _hmat(cm[3], cm[4], sr, 1.0)
+            fs = _hinv(cm[0], cm[1], sr).T @ un.reshape(3, 3) @ _hinv(cm[3], cm[4], sr)
+            uu, sv, vt = np.linalg.svd(fs)
+            fs2 = (uu * np.array([sv[0], sv[1], 0.0])) @ vt
+            u = (prepared.h1.T @ (g1.T @ fs2 @ g2) @ prepared.h2).reshape(9)
+            u = u / math.sqrt(float(u @ u))
+            if u @ u0 < 0:
+                u = -u
+        if not np.isfinite(u).all():
+            return None
+        return u
 
     def residuals(self, u: np.ndarray, prepared: _EpipolarData) -> np.ndarray:
         """Sampson distances (C, N) of all correspondences to all candidates ``u`` (C, 9):
@@ -512,6 +629,122 @@ class FundamentalEstimator(MinimalSolverEstimator):
         np.nan_to_num(out, copy=False, nan=np.inf, posinf=np.inf)
         return out
 
+    def refit_rank2_u(self, prepared: _EpipolarData, weights: np.ndarray, u0: np.ndarray,
+                      tol: float = 1e-8, max_iter: int = 50) -> np.ndarray | None:
+        """The ``direct`` fit in plain numpy for one problem: the fits of the influence
+        bound (:func:`geomfit.robust._core._bounded_influence`).
+
+        Levenberg-Marquardt on the weighted Sampson error over rank-2
+        ``F = U diag(cos t, sin t, 0) V^T``, with the chart, damping and stopping rules
+        of :func:`~geomfit.methods.corrections_fundamental.direct`, in the coordinates of
+        :meth:`prepare` (the Sampson error is invariant to that similarity normalization
+        up to one factor, so the minimum is the same; no :func:`geomfit.fit` set-up:
+        about 3x cheaper at N = 1000).
+
+        Parameters
+        ----------
+        prepared : _EpipolarData
+            :meth:`prepare` of all points.
+        weights : (N,) float
+            Point weights (0: not in the fit).
+        u0 : (9,)
+            Start (pixels); projected to rank 2 by the chart.
+        tol : float
+            Stop when an accepted step moves the unit ``F`` by less.
+        max_iter : int
+
+        Returns
+        -------
+        (9,) unit rank-2 ``u`` in pixels, or None if it failed.
+        """
+        if prepared.xi is None or u0 is None or not np.isfinite(u0).all():
+            return None
+        sel = np.flatnonzero((weights > 0) & prepared.fin)
+        if sel.size <= self.sample_size:
+            return None
+        pp, xi, sw = prepared.pp[sel], prepared.xi[sel], np.sqrt(weights[sel])
+        p1, p2 = pp[:, :3], pp[:, 3:]
+        u0 = np.asarray(u0, dtype=float)
+        from ..methods.corrections_fundamental import _SKEW as skew
+
+        def resid(fm):
+            l2 = p2 @ fm.T  # rows (F P2)^T: a
+            l1 = p1 @ fm  # rows (F^T P1)^T: b
+            q = l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2
+            iq = np.where(q > 0, 1.0 / np.sqrt(np.where(q > 0, q, 1.0)), 0.0)
+            num = np.einsum("ni,ni->n", l2, p1)
+            return sw * num * iq, l2, l1, iq, num
+
+        with np.errstate(all="ignore"):
+            fm = prepared.h1i.T @ u0.reshape(3, 3) @ prepared.h2i
+            uu, sv, vt = np.linalg.svd(fm)
+            th = math.atan2(sv[1], sv[0])
+            v = vt.T
+
+            def build(uu, v, th):
+                f = uu @ np.diag([math.cos(th), math.sin(th), 0.0]) @ v.T
+                nf = math.sqrt(float(np.sum(f * f)))
+                return f / nf, nf
+
+            f, _ = build(uu, v, th)
+            r, l2, l1, iq, num = resid(f)
+            jcost = float(r @ r)
+            if not math.isfinite(jcost):
+                return None
+            lam = 1e-3
+            for _ in range(max_iter):
+                cols = [skew[k] @ f for k in range(3)] + [-f @ skew[k] for k in range(3)]
+                cols.append(uu @ np.diag([-math.sin(th), math.cos(th), 0.0]) @ v.T)
+                b = np.stack([c.reshape(9) for c in cols], -1)  # (9, 7)
+                # dr/du = sw (xi / sqrt(q) - num V0 u / q^1.5) with V0 u = a~ P2^T + P1 b~^T
+                # (a~ = (a1, a2, 0), b~ = (b1, b2, 0)); in the chart, (V0 u, B_k) =
+                # a~^T B_k P2 + P1^T B_k b~, B_k the 3 x 3 of column k
+                b3 = b.reshape(3, 3, 7)
+                g2 = (p2 @ b3[:2].transpose(1, 0, 2).reshape(3, 14)).reshape(-1, 2, 7)  # B_k P2, rows 0-1
+                g1 = (p1 @ b3[:, :2].reshape(3, 14)).reshape(-1, 2, 7)  # B_k^T P1, entries 0-1
+                v0b = l2[:, 0, None] * g2[:, 0] + l2[:, 1, None] * g2[:, 1]
+                v0b += l1[:, 0, None] * g1[:, 0] + l1[:, 1, None] * g1[:, 1]
+                jt = (sw * iq)[:, None] * (xi @ b) - (sw * num * iq**3)[:, None] * v0b
+                h = jt.T @ jt
+                g = r @ jt
+                dg = np.diag(h)
+                dfloor = 1e-12 * float(dg.max()) + 1e-300
+                try:
+                    delta = np.linalg.solve(h + lam * np.diag(np.maximum(dg, dfloor)), -g)
+                except np.linalg.LinAlgError:
+                    delta = None
+                ok = delta is not None and bool(np.isfinite(delta).all())
+                if ok:
+                    u2 = _rot(delta[0:3]) @ uu
+                    v2 = _rot(delta[3:6]) @ v
+                    th2 = th + float(delta[6])
+                    fn, _ = build(u2, v2, th2)
+                    if float(np.sum(fn * f)) < 0:
+                        fn = -fn
+                    rn, l2n, l1n, iqn, numn = resid(fn)
+                    jn = float(rn @ rn)
+                    ok = bool(np.isfinite(fn).all()) and math.isfinite(jn)
+                accept = ok and jn <= jcost
+                if accept:
+                    step = math.sqrt(float(np.sum((fn - f) ** 2)))
+                    rel = (jcost - jn) / max(jcost, 1e-300)
+                    uu, v, th, f = u2, v2, th2, fn
+                    r, l2, l1, iq, num, jcost = rn, l2n, l1n, iqn, numn, jn
+                    lam = max(lam / 10.0, 1e-12)
+                    if step < tol or rel < 1e-15:
+                        break
+                else:
+                    lam *= 10.0
+                    if lam > 1e12:
+                        break
+            fpix = prepared.h1.T @ f @ prepared.h2
+            u = fpix.reshape(9) / math.sqrt(float(np.sum(fpix * fpix)))
+            if u @ u0 < 0:
+                u = -u
+        if not np.isfinite(u).all():
+            return None
+        return u
+
     def project_normalized(self, u: np.ndarray) -> np.ndarray:
         """SVD rank-2 correction of an unconstrained LO fit (in normalized coordinates):
         a rank-3 ``F`` has one more degree of freedom with which to pull clutter into its
@@ -530,6 +763,46 @@ class _EpipolarData:
     a: np.ndarray  # (3, N) (x, y, f0)
     b: np.ndarray  # (3, N) (x', y', f0)
     fin: np.ndarray  # (N,) finite points
+    # similarity-normalized once (FundamentalEstimator.prepare): P = H p / f0 per image
+    pp: np.ndarray | None = None  # (N, 6) (P1, P2)
+    xi: np.ndarray | None = None  # (N, 9) P1 (x) P2
+    h1: np.ndarray | None = None  # (3, 3)
+    h2: np.ndarray | None = None  # (3, 3)
+    h1i: np.ndarray | None = None  # inverses
+    h2i: np.ndarray | None = None
+
+
+def _hmat(cx: float, cy: float, s: float, f0: float) -> np.ndarray:
+    """``H`` with ``(x_n, y_n, f0) = H (x, y, f0)``, ``x_n = (x - c) / s``."""
+    return np.array([[1.0 / s, 0.0, -cx / (s * f0)], [0.0, 1.0 / s, -cy / (s * f0)], [0.0, 0.0, 1.0]])
+
+
+def _hinv(cx: float, cy: float, s: float) -> np.ndarray:
+    """``_hmat(cx, cy, s, 1)^-1``."""
+    return np.array([[s, 0.0, cx], [0.0, s, cy], [0.0, 0.0, 1.0]])
+
+
+def _l_from_s() -> np.ndarray:
+    """(81, 18) map of ``(S1, S2)`` (row-major 3 x 3 each) to ``E (x) S2 + S1 (x) E``
+    (``E = diag(1, 1, 0)``): ``sum_a c_a V0[xi_a]`` of :meth:`FundamentalModel.v0_sum`."""
+    e = np.diag([1.0, 1.0, 0.0])
+    out = np.zeros((81, 18))
+    for k in range(9):
+        b = np.zeros(9)
+        b[k] = 1.0
+        out[:, k] = np.kron(b.reshape(3, 3), e).reshape(81)
+        out[:, 9 + k] = np.kron(e, b.reshape(3, 3)).reshape(81)
+    return out
+
+
+_L_FROM_S = _l_from_s()
+
+
+def _rot(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: ``exp([w]x)`` (3, 3) (the direct search's chart, one problem)."""
+    from ..methods.corrections_fundamental import _rodrigues
+
+    return _rodrigues(w[None])[0]
 
 
 def estimator_for(model, **kwargs) -> RobustModel:
