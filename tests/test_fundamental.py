@@ -240,6 +240,40 @@ def test_seven_point_contains_true_solution():
         seven_point(PLANES.x1[:8], PLANES.x2[:8])
 
 
+def test_seven_point_kernels_against_slow_versions():
+    """The vectorized null space (Gauss-Jordan) and cubic roots (closed form) against
+    a per-problem SVD and ``np.roots``."""
+    from geomfit.methods.corrections_fundamental import _cubic_real_roots, _null_space_7x9
+
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((200, 7, 9)) * rng.uniform(0.1, 10, (200, 1, 9))
+    f1, f2, ok = _null_space_7x9(a)
+    assert ok.all()
+    for p in range(200):
+        ns = np.linalg.svd(a[p])[2][7:]  # orthonormal basis of the null space
+        basis = np.stack([f1[p], f2[p]])
+        # both vectors lie in it, and they span it
+        assert np.abs(a[p] @ basis.T).max() < 1e-10 * np.abs(a[p]).max() * np.abs(basis).max()
+        assert np.linalg.matrix_rank(ns @ basis.T, tol=1e-8) == 2
+    dep = a[:5].copy()
+    dep[:, 6] = dep[:, 2] - 3 * dep[:, 4]  # 6 independent equations
+    assert not _null_space_7x9(dep)[2].any()
+    bad = a[:2].copy()
+    bad[0, 3, 3] = np.nan
+    assert _null_space_7x9(bad)[2].tolist() == [False, True]
+
+    c = rng.standard_normal((500, 3)) * 3
+    c[:5] = np.poly([1.0, 2.0, 3.0])[1:]  # three well-separated real roots
+    roots, real = _cubic_real_roots(c)
+    for p in range(500):
+        ref = np.roots(np.r_[1.0, c[p]])
+        ref_real = np.sort(ref[np.abs(ref.imag) < 1e-6].real)
+        got = np.sort(roots[p][real[p]])
+        assert got.shape == ref_real.shape, (c[p], ref, roots[p])
+        np.testing.assert_allclose(got, ref_real, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(np.sort(roots[0]), [1.0, 2.0, 3.0], atol=1e-12)
+
+
 # --- bad input --------------------------------------------------------------------------------
 
 
