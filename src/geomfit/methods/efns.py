@@ -329,7 +329,8 @@ def efns(problem: Problem, ctx: MethodContext) -> MethodOutput:
     recover = ~converged | uphill
     start = np.where(recover[:, None], best_u, uproj)
     bad = ~np.isfinite(start).all(axis=-1)
-    start = np.where(bad[:, None], project_constraints(model, taubin(problem, ctx).u), start)
+    if np.any(bad):  # no usable iterate: start the polish from Taubin's solution
+        start = np.where(bad[:, None], project_constraints(model, taubin(problem, ctx).u), start)
     u_lm, j_lm, it_lm, st_lm = manifold_lm(problem, start, tol=ctx.tol, max_iter=ctx.max_iter)
     idx = np.flatnonzero(recover)
     if idx.size:  # second start for the recovered problems: the projected initial value
