@@ -65,7 +65,9 @@ class DetectedEllipse:
     u : (6,) unit conic vector (``f0 = 600``)
     points : (N, 2) the edge points the final fit used
     support : float
-        Fraction of the perimeter covered by those points (arc-length weighted bins).
+        Fraction of the perimeter covered by the edge points gathered on the ellipse
+        (arc-length weighted bins): ``points`` plus the outliers left out of the final
+        fit (see ``TRIM_NSIG``).
     residual : float
         RMS Sampson distance of the points to the ellipse (pixels).
     fit : ConicFit
@@ -565,19 +567,55 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
             continue
         cands.append((sup * _perimeter(*semi[0]), k, sup, cen[0], semi[0], float(ang[0])))
     cands.sort(key=lambda t: -t[0])
-    for _, k, sup, cen, semi, ang in cands:
+    trimmed = _trim([fits[k] for _, k, *_ in cands], ep, method, edge_sigma, min_axis, max_axis)
+    for (_, k, sup, cen, semi, ang), tr in zip(cands, trimmed):
         fk, rk, g = fits[k]
         if claimed[g].mean() > MAX_CLAIMED or any(_similar(cen, semi, e) for e in out):
             continue
         claimed[g] = True
+        gr = g
+        if tr is not None:  # the reported fit: without the outlying points (support:
+            fk, rk, gr, cen, semi, ang = tr  # still of all the gathered points)
+            sup = _support(cen, semi, ang, ep.xy[g])
         out.append(
             DetectedEllipse(
                 center=cen.copy(), semi_axes=semi.copy(), angle=ang,
                 std=np.asarray(fk.ellipse_std) * np.sqrt(_correlation_length(edge_sigma)),
                 u=np.asarray(fk.u).copy(),
-                points=ep.xy[g].copy(), support=sup, residual=rk, fit=fk,
+                points=ep.xy[gr].copy(), support=sup, residual=rk, fit=fk,
             )
         )
+
+
+def _trim(fits, ep, method, sigma, min_axis, max_axis):
+    """Refit each accepted ``(fit, rms, group)`` without its outlying points (residual
+    above ``TRIM_NSIG`` robust standard deviations, ``1.4826 MAD``, and above
+    ``TRIM_FLOOR`` px): edges of clutter touching an ellipse, and ellipse edge points
+    pulled off by a nearby edge, pass the gathering tolerance but bias the fit.  Returns
+    per fit ``(fit, rms, group, center, semi_axes, angle)`` or None (nothing trimmed, or
+    the refit is not a valid ellipse)."""
+    out: list = [None] * len(fits)
+    if TRIM_NSIG <= 0 or not fits:
+        return out
+    groups, which = [], []
+    for k, (fk, _, g) in enumerate(fits):
+        r = np.abs(np.asarray(fk.residuals)[: g.size])
+        if not np.isfinite(r).all():
+            continue
+        lim = max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)
+        keep = r <= lim
+        if keep.all() or keep.sum() < max(6, TRIM_KEEP * g.size):
+            continue
+        groups.append(g[keep])
+        which.append(k)
+    if not groups:
+        return out
+    fit, resid = _final_fit(groups, ep, method, sigma)
+    okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
+    for j, k in enumerate(which):
+        if okv[j] and bool(fit.ok[j]):
+            out[k] = (fit[j], float(resid[j]), groups[j], cen[j], semi[j], float(ang[j]))
+    return out
 
 
 def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray) -> float:
@@ -690,15 +728,23 @@ SEED_AXIS = 0.5
 #: explains start hypotheses; the two arcs' mean directions from the centre of their union
 #: ellipse differ by >= PAIR_GAP degrees (neighbouring arcs are grown anyway), and that
 #: ellipse is determined by them: standard errors of its centre and semi-axes <= PAIR_STD
-#: times its semi-minor axis (two short arcs far apart fit many ellipses)
+#: times its semi-minor axis (two short arcs far apart fit many ellipses; 0.02 lost
+#: small ellipses in clutter whose two best arcs, 12-19 points each, give 0.11: the
+#: bridge test and the final fits guard the rest, 0.06-0.3 all kept synthetic precision)
 MAX_PAIRS = 200
 PAIR_GAP = 90.0
-PAIR_STD = 0.02
+PAIR_STD = 0.15
 #: ... and a pair's ellipse is kept only if its edge points cover >= PAIR_BRIDGE of the
 #: smaller angular gap between the two arcs (``_bridge``): the arcs are linked by edge
 #: evidence.  On the coffee photograph the surface covers 0.6 of its gap, the five
 #: spurious pair ellipses (saucer, spoon, cup body) 0-0.27
 PAIR_BRIDGE = 0.5
+#: the reported fit of an accepted ellipse leaves out its points with residuals above
+#: TRIM_NSIG robust standard deviations (and above TRIM_FLOOR px), unless fewer than
+#: TRIM_KEEP of the points would remain (``_trim``; 0 switches it off)
+TRIM_NSIG = 3.0
+TRIM_FLOOR = 0.2
+TRIM_KEEP = 0.8
 
 
 def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, min_axis,
