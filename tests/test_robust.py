@@ -413,6 +413,30 @@ def test_bad_parameters_raise():
         geomfit.ransac_conic(ARC, method="no_such_method")
     with pytest.raises(InvalidParameterError):
         geomfit.ransac_fundamental(ARC, ARC, solver="6pt")
+    for ts in (0.0, -1.0, np.nan, "x"):
+        with pytest.raises(InvalidParameterError):
+            geomfit.ransac_conic(ARC, score_threshold=ts)
+
+
+def test_score_threshold_default_and_override(scene):
+    """F scores at 1.5 x the inlier threshold by default (``score_scale``); conics at 1 x;
+    an explicit ``score_threshold`` overrides it, and the inliers stay ``d <= threshold``."""
+    rng = np.random.default_rng(5)
+    d = scene.data + rng.standard_normal(scene.data.shape)
+    d[:60] = rng.uniform(0, 600, (60, 4))
+    x1, x2 = d[:, :2], d[:, 2:]
+    r = geomfit.ransac_fundamental(x1, x2, threshold=3.0, rng=2)
+    r15 = geomfit.ransac_fundamental(x1, x2, threshold=3.0, rng=2, score_threshold=4.5)
+    np.testing.assert_array_equal(r.inliers, r15.inliers)
+    np.testing.assert_allclose(r.u, r15.u, atol=1e-12)
+    assert r.score == pytest.approx(r15.score)
+    # the score is MSAC at 4.5 px of the final fit
+    res = np.abs(r.fit.residuals)
+    assert r.score == pytest.approx(np.sum(np.minimum(np.where(np.isfinite(res), res, np.inf) ** 2, 4.5**2)))
+    pts = conic_data(np.random.default_rng(3), n_out=50)
+    a = geomfit.ransac_conic(pts, threshold=T_CONIC, rng=1)
+    b = geomfit.ransac_conic(pts, threshold=T_CONIC, rng=1, score_threshold=T_CONIC)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
 
 
 def test_max_trials_reached():
@@ -641,3 +665,25 @@ def test_kusvod2_small_sets_use_constrained_lo():
     errs = [sym_epipolar_rms(geomfit.ransac_fundamental(x1, x2, threshold=2.0, rng=s).fit.F, v1, v2)
             for s in range(5)]
     assert max(errs) < 1.5, errs
+
+
+@pytest.mark.slow
+def test_kusvod2_near_planar_pairs_at_a_tight_threshold():
+    """``box`` (165 of its ~200 inliers on one plane) and ``valbonne`` at 1 px: MSAC at the
+    inlier threshold preferred a wrong F through the plane (95 / 29 px validation error
+    in most seeds); scoring at 1.5 x the threshold (``score_scale``) finds the right one."""
+    if not KUSVOD.is_dir():
+        pytest.skip("kusvod2 data absent")
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_robust import kusvod_pair, sym_epipolar_rms
+
+    for name, bound in (("box", 3.0), ("valbonne", 3.0)):
+        pair = kusvod_pair(KUSVOD, name)
+        if pair is None:
+            continue
+        x1, x2, v1, v2 = pair
+        errs = [sym_epipolar_rms(geomfit.ransac_fundamental(x1, x2, threshold=1.0, rng=s).fit.F, v1, v2)
+                for s in range(3)]
+        assert max(errs) < bound, (name, errs)

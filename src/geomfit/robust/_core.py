@@ -81,7 +81,8 @@ class RobustFit:
         Minimal samples drawn (degenerate ones included).
     score : (B,) float
         Consensus score of the final model in the scoring's own units: MSAC
-        ``sum_a min(d_a^2, t^2)`` (px^2, lower is better); RANSAC the number of inliers;
+        ``sum_a min(d_a^2, t_s^2)`` (px^2, lower is better; ``t_s`` the scoring
+        threshold, see :func:`ransac`); RANSAC the number of points within ``t_s``;
         LMedS ``median_a d_a^2`` (px^2).  NaN for failed problems.
     stop_reason : str or (B,) object ndarray of str
         One of :data:`STOP_REASONS`.
@@ -297,7 +298,7 @@ def _refit_u(est, x, mask, method, u0, prep=None):
 
 
 def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULTIPLIER, steps=LO_STEPS,
-               known=None):
+               known=None, ts=None):
     """Local optimization (LO-RANSAC; Chum, Matas & Kittler 2003; Lebeda, Matas & Chum 2012).
 
     (a) "Iterative" LO: refit with ``method`` on the points with ``d <= k t`` for
@@ -309,9 +310,11 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
     refit (the next refit would only polish the same fit) or ``known``, the inliers of
     the best model of the whole search (the refits would lead back to that model; at
     N = 1000, 30% clutter, these two rules save about a fifth of the refits with
-    identical results).  Every refit is scored at ``t``; the best model is kept.
+    identical results).  Every refit is scored at ``ts`` (the scoring threshold,
+    default ``t``), its inliers taken at ``t``; the best model is kept.
     ``prep`` goes to :func:`_refit_u` (the estimator's ``refit_masked_u``).
     """
+    ts = t if ts is None else ts
     ks = np.linspace(mult, 1.0, steps) if steps > 1 and mult > 1 else np.array([])
     ui, ri = u, r
     for k in ks:
@@ -320,7 +323,7 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
             break
         ui = un
         ri = est.residuals(ui[None], prep)[0]
-        li = float(_loss(ri[None], t, scoring)[0])
+        li = float(_loss(ri[None], ts, scoring)[0])
         if li < loss:
             u, loss, r = ui, li, ri
     prev = None
@@ -335,7 +338,7 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
         if un is None:
             break
         rn = est.residuals(un[None], prep)[0]
-        ln = float(_loss(rn[None], t, scoring)[0])
+        ln = float(_loss(rn[None], ts, scoring)[0])
         if not ln < loss:
             break
         u, loss, r = un, ln, rn
@@ -343,7 +346,8 @@ def _local_opt(est, x, prep, u, loss, r, t, scoring, method, iters, mult=LO_MULT
 
 
 def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_size, lo,
-               lo_method, lo_iterations, rng, significance, influence=None) -> _Consensus:
+               lo_method, lo_iterations, rng, significance, influence=None, ts=None) -> _Consensus:
+    ts = t if ts is None else ts
     n = x.shape[0]
     s = est.sample_size
     if n < s:
@@ -380,10 +384,10 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
         n_cand += cand.shape[0]
         if pre is not None and cand.shape[0] > PREEMPT_KEEP:
             # preemptive scoring: all candidates on the point subset, the best few on all
-            ls = _loss(est.residuals(cand, pre), t, scoring)
+            ls = _loss(est.residuals(cand, pre), ts, scoring)
             cand = cand[np.argsort(ls, kind="stable")[:PREEMPT_KEEP]]
         r = est.residuals(cand, prep)
-        loss = _loss(r, t, scoring)
+        loss = _loss(r, ts, scoring)
         j = int(np.argmin(loss))
         better = loss[j] < best_loss
         # LO also for the batch's best when it is not the best so far but has at least
@@ -396,7 +400,7 @@ def _consensus(est, x, *, t, scoring, confidence, min_trials, max_trials, batch_
             uj, lj, rj = cand[j], float(loss[j]), r[j]
             if lo:
                 uj, lj, rj = _local_opt(est, x, prep, uj, lj, rj, t, scoring, lo_method, lo_iterations,
-                                        known=None if best_r is None else best_r <= t)
+                                        known=None if best_r is None else best_r <= t, ts=ts)
             if lj < best_loss:
                 best_u, best_loss, best_r = uj, lj, rj
                 needed = _trials_needed(int(np.sum(best_r <= t)), n, s, confidence, eta)
@@ -528,6 +532,7 @@ def ransac(
     significance: bool = True,
     rng: np.random.Generator | int | None = None,
     influence: float | None | str = "auto",
+    score_threshold: float | None = None,
 ) -> RobustFit:
     """Robust fit of any model by batched sample consensus, finished by an optimal fit.
 
@@ -538,11 +543,13 @@ def ransac(
        (``model.residuals``: Sampson distances in pixels).  On problems of at least
        ``PREEMPT_MIN_POINTS = 300`` points the candidates are first scored on 100 fixed
        random points and only the 8 best of each batch on all (preemptive scoring).
-    2. **Scoring** of every candidate, ``d_a`` the distances, ``t`` the threshold:
-       ``"msac"`` (default) minimizes ``sum_a min(d_a^2, t^2)`` (Torr & Zisserman 2000);
-       ``"ransac"`` maximizes ``#{d_a <= t}`` (Fischler & Bolles 1981; ties broken by
-       MSAC); ``"lmeds"`` minimizes ``median_a d_a^2`` (Rousseeuw 1984; inliers are
-       still ``d_a <= t``).
+    2. **Scoring** of every candidate, ``d_a`` the distances, ``t_s`` the scoring
+       threshold (``score_threshold``; by default ``threshold`` times the estimator's
+       ``score_scale``: 1 for conics, 1.5 for the fundamental matrix):
+       ``"msac"`` (default) minimizes ``sum_a min(d_a^2, t_s^2)`` (Torr & Zisserman 2000);
+       ``"ransac"`` maximizes ``#{d_a <= t_s}`` (Fischler & Bolles 1981; ties broken by
+       MSAC); ``"lmeds"`` minimizes ``median_a d_a^2`` (Rousseeuw 1984).  Inliers are
+       always ``d_a <= threshold``.
     3. **Local optimization** (Chum, Matas & Kittler 2003): whenever a batch improves
        the best model (or its best candidate has at least ``LO_SUPPORT`` times the best
        model's inliers), refit on its inliers with ``lo_method`` and re-score; keep the
@@ -638,6 +645,14 @@ def ransac(
         1.02 / 0.96).
     rng : numpy.random.Generator, int or None
         Random source; the same seed gives identical results.
+    score_threshold : float, optional
+        Threshold ``t_s`` of the scoring loss (pixels, step 2), separate from the inlier
+        threshold; default ``threshold * model.score_scale``.  A scoring band wider than
+        the inlier band makes the score count the support of a model just outside a
+        tight threshold: for F near a planar degeneracy, a wrong F through the dominant
+        plane fits its inliers far more tightly than the true F fits the off-plane points,
+        and MSAC at a tight ``t`` prefers it (see
+        :class:`~geomfit.robust.estimators.FundamentalEstimator`).
 
     Returns
     -------
@@ -651,6 +666,15 @@ def ransac(
     """
     est = estimator_for(model)
     t = _check_params(threshold, scoring, confidence, min_trials, max_trials, batch_size, lo_iterations)
+    if score_threshold is None:
+        ts = t * float(getattr(est, "score_scale", 1.0))
+    else:
+        try:
+            ts = float(score_threshold)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(f"score_threshold must be a number > 0, got {score_threshold!r}") from None
+        if not (math.isfinite(ts) and ts > 0):
+            raise InvalidParameterError(f"score_threshold must be a number > 0, got {score_threshold!r}")
     from ..methods import get_method
 
     if leverage is None:
@@ -694,7 +718,7 @@ def ransac(
             est, xf[i][fidx], t=t, scoring=scoring, confidence=float(confidence),
             min_trials=int(min_trials), max_trials=int(max_trials), batch_size=batch_size,
             lo=bool(local_optimization), lo_method=lo_m, lo_iterations=int(lo_iterations),
-            rng=gen, significance=bool(significance), influence=influence,
+            rng=gen, significance=bool(significance), influence=influence, ts=ts,
         )
         masks[i, fidx] = c.mask
         if c.weights is not None:
@@ -756,7 +780,7 @@ def ransac(
     for i in np.flatnonzero(ok & found):
         r = np.abs(final.residuals[i])
         r = np.where(np.isfinite(r), r, np.inf)
-        score[i] = _score_out(r, t, scoring)
+        score[i] = _score_out(r, ts, scoring)
 
     final = _reshape_fit(final, bshape)
     reason_out = reasons.reshape(bshape) if bshape else str(reasons[0])

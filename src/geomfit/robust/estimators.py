@@ -220,6 +220,9 @@ class MinimalSolverEstimator:
     #: fraction of all-inlier samples whose model leads to the right consensus (used by
     #: the adaptive number of trials)
     sample_efficiency: float = 1.0
+    #: scoring threshold over the inlier threshold (see :func:`geomfit.robust.ransac`,
+    #: ``score_threshold``)
+    score_scale: float = 1.0
     #: recompute the final inliers from deletion residuals (see :func:`geomfit.robust.ransac`)
     deletion_residuals: bool = False
 
@@ -461,6 +464,18 @@ class FundamentalEstimator(MinimalSolverEstimator):
     #: is as accurate and about 3x cheaper
     small_lo_method: str | None = "direct"
     small_lo_max = 140  # 20 x the 7 degrees of freedom of F
+    #: MSAC scores at 1.5 x the inlier threshold.  Near a planar degeneracy, a wrong F
+    #: through the dominant plane (``F = [e']x H`` with a free epipole) fits its inliers
+    #: much more tightly than the true F fits the off-plane points; at a tight threshold
+    #: MSAC then prefers it although it has fewer inliers (kusvod2 ``box`` at 1 px: the
+    #: wrong F 198 inliers, MSAC 52.2 px^2; the right one 223 inliers, 56.2).  Measured,
+    #: threshold 1 px, 5 seeds: ``box`` 95 / 95 / 90 / 2.6 / 90 px validation error ->
+    #: 2.2 px in all, ``valbonne`` 28.7 px in 4 of 5 -> 0.89 px in 4 of 5 (2.5 in one),
+    #: ``graff`` 8.2 px in 1 of 5 -> <= 1.3; ``leafs`` 1.8 px in 2 of 5 -> 2.5; median of
+    #: the 16 pairs x 3 seeds 0.553 -> 0.571 px at 1 px, 0.644 -> 0.661 at 2 px.  On the
+    #: two-planes scene (N = 300, threshold 3 sigma, 200 trials) the RMS error moved by
+    #: at most 1% (1.073 -> 1.084 and 1.099 -> 1.100 x KCR at 30 / 50% clutter)
+    score_scale = 1.5
 
     def __init__(self, model, solver: str = "7pt", lo_method: str | None = None, final_method: str | None = None):
         from ..errors import InvalidParameterError
