@@ -320,24 +320,10 @@ class MinimalSolverEstimator:
             if method == "fns":
                 if u0 is not None and max_iter == FAST_MAX_ITER:
                     max_iter = FAST_MAX_ITER_U0
-                for _ in range(max_iter):
-                    g = (tr @ un).reshape(m, d)
-                    q = np.sum(g * g, axis=-1)
-                    if not np.all(q > 0):
-                        break
-                    wgt = 1.0 / q
-                    r = xi @ un
-                    mx = (xi * wgt[:, None]).T @ xi
-                    c = np.repeat(wgt * wgt * r * r, d)
-                    lx = (tr * c[:, None]).T @ tr
-                    ev, vec = np.linalg.eigh(mx - lx)
-                    new = vec[:, int(np.argmin(np.abs(ev)))]
-                    if new @ un < 0:
-                        new = -new
-                    done = np.linalg.norm(new - un) < tol
-                    un = new
-                    if done:
-                        break
+                un = _fns_loop(
+                    un, xi, lambda v: np.sum((tr @ v).reshape(m, d) ** 2, axis=-1),
+                    lambda c: (tr * np.repeat(c, d)[:, None]).T @ tr, max_iter, tol,
+                )
             if project:
                 un = self.project_normalized(un[None])[0]
             u = normalize(kmat @ un)
@@ -578,27 +564,17 @@ class FundamentalEstimator(MinimalSolverEstimator):
             # F_g = H1^-T F H2^-1 in the prepared coordinates (F = H1^T F_g H2)
             fg = (prepared.h1i.T @ u0.reshape(3, 3) @ prepared.h2i).reshape(9)
             un = fg / math.sqrt(float(fg @ fg))
-            for _ in range(max_iter):
-                fm = un.reshape(3, 3)
+            def qfun(v):
+                fm = v.reshape(3, 3)
                 l2 = p2 @ fm.T  # rows (F P2)^T
                 l1 = p1 @ fm  # rows (F^T P1)^T
-                q = l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2
-                if not q.min() > 0:
-                    break
-                wgt = 1.0 / q
-                r = xi @ un
-                mx = (xi * wgt[:, None]).T @ xi
-                cc = wgt * wgt * r * r
-                ss = (pp * cc[:, None]).T @ pp  # S1, S2 on the diagonal blocks
-                lx = (_L_FROM_S @ np.concatenate([ss[:3, :3].reshape(9), ss[3:, 3:].reshape(9)])).reshape(9, 9)
-                ev, vec = np.linalg.eigh(mx - lx)
-                new = vec[:, int(np.argmin(np.abs(ev)))]
-                if new @ un < 0:
-                    new = -new
-                dlt = new - un
-                un = new
-                if float(dlt @ dlt) < tol * tol:
-                    break
+                return l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2
+
+            def lfun(c):
+                ss = (pp * c[:, None]).T @ pp  # S1, S2 on the diagonal blocks
+                return (_L_FROM_S @ np.concatenate([ss[:3, :3].reshape(9), ss[3:, 3:].reshape(9)])).reshape(9, 9)
+
+            un = _fns_loop(un, xi, qfun, lfun, max_iter, tol)
             # rank 2 in the coordinates normalized on the mask points (P_s = G P)
             cm = pp.mean(axis=0)
             dd = pp[:, [0, 1, 3, 4]] - cm[[0, 1, 3, 4]]
@@ -785,6 +761,32 @@ class _EpipolarData:
     h2: np.ndarray | None = None  # (3, 3)
     h1i: np.ndarray | None = None  # inverses
     h2i: np.ndarray | None = None
+
+
+def _fns_loop(un: np.ndarray, xi: np.ndarray, qfun, lfun, max_iter: int, tol: float) -> np.ndarray:
+    """FNS iterations for one problem (identity point covariance, unit weights).
+
+    ``X = M - L`` with ``M = sum xi xi^T / q_a`` and ``L = lfun(r_a^2 / q_a^2)``
+    (``r_a = (xi_a, u)``, ``q_a = qfun(u)_a = (u, V0_a u)``); the new ``u`` is the
+    eigenvector of ``X`` whose eigenvalue is nearest 0, sign-aligned.  Stops after
+    ``max_iter`` iterations, a step below ``tol`` or a point with ``q_a <= 0``.
+    """
+    for _ in range(max_iter):
+        q = qfun(un)
+        if not q.min() > 0:
+            break
+        wgt = 1.0 / q
+        r = xi @ un
+        mx = (xi * wgt[:, None]).T @ xi
+        ev, vec = np.linalg.eigh(mx - lfun(wgt * wgt * r * r))
+        new = vec[:, int(np.argmin(np.abs(ev)))]
+        if new @ un < 0:
+            new = -new
+        done = float((new - un) @ (new - un)) < tol * tol
+        un = new
+        if done:
+            break
+    return un
 
 
 def _hmat(cx: float, cy: float, s: float, f0: float) -> np.ndarray:
