@@ -21,6 +21,7 @@ from geomfit.image import (
     load_image,
     match_features,
 )
+from geomfit.image.edges import EdgePoints, join_chains
 from geomfit.image.ellipses import _conic_eval
 from geomfit.image.synthetic import Shape, random_scene, render, truth_of
 from geomfit.models.conic import ellipse_to_conic
@@ -157,6 +158,47 @@ def test_no_ellipse_gives_empty_result():
     assert detect_ellipses(flat) == []
     shapes = [Shape("polygon", 0.9, vertices=np.array([[20.0, 20], [120, 30], [100, 100], [30, 90]]))]
     assert detect_ellipses(render((130, 150), shapes)) == []
+
+
+def _line_points(xs, y, normal):
+    xy = np.array([[float(x), float(y)] for x in xs])
+    nrm = np.tile(np.asarray(normal, dtype=float), (len(xs), 1))
+    return xy, nrm
+
+
+def test_join_chains_bridges_junction_gaps_only_along_the_edge():
+    """Two pieces of one straight edge 4 px apart are joined; a piece with the opposite
+    polarity and a perpendicular piece at the same gap are not."""
+    parts = [
+        _line_points(range(0, 10), 10, (0, 1)),
+        _line_points(range(13, 23), 10, (0, 1)),   # continues the first across 4 px
+        _line_points(range(26, 36), 10, (0, -1)),  # same line, opposite polarity
+    ]
+    xy0 = np.array([[9.0 + 3.0, 13.0 + k] for k in range(10)])  # perpendicular, from (12, 13)
+    parts.append((xy0, np.tile([1.0, 0.0], (10, 1))))
+    xy = np.concatenate([p[0] for p in parts])
+    nrm = np.concatenate([p[1] for p in parts])
+    ep = EdgePoints(xy=xy, normal=nrm, strength=np.ones(len(xy)),
+                    rc=np.round(xy[:, ::-1]).astype(int), shape=(40, 40))
+    chains, start = [], 0
+    for p in parts:
+        chains.append(np.arange(start, start + len(p[0])))
+        start += len(p[0])
+    out = join_chains(ep, chains, max_gap=5.0)
+    sizes = sorted(ch.size for ch in out)
+    assert sizes == [10, 10, 20]
+    joined = next(ch for ch in out if ch.size == 20)
+    assert set(joined.tolist()) == set(range(20))
+    assert np.all(np.diff(xy[joined, 0]) * np.sign(xy[joined[-1], 0] - xy[joined[0], 0]) > 0)
+
+
+def test_flat_sides_cut_at_junction_gaps_are_found():
+    """Held-out scene 341: a 66 x 29 ellipse, 265 degrees visible, whose flat sides are
+    cut into short, little-turning arcs at junction gaps; only the third pass (adjacent
+    arcs) finds it."""
+    scene = random_scene(341)
+    tp, fp, missed, _ = _score_scene(scene, detect_ellipses(scene.image))
+    assert fp == 0 and missed == []
 
 
 # --------------------------------------------------------------------------- input handling

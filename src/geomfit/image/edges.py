@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-__all__ = ["EdgePoints", "edge_points", "edge_chains", "split_arcs", "Arcs"]
+__all__ = ["EdgePoints", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
 
 @dataclass(frozen=True)
@@ -209,6 +209,145 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
     nodes = nodes[key]
     cut = np.flatnonzero(np.diff(lab[nodes])) + 1
     return [ch for ch in np.split(nodes, cut) if ch.size >= min_length]
+
+
+def _end_tangent(xy: np.ndarray, k: int) -> np.ndarray:
+    """Unit direction out of the end of an ordered point run.
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        Ordered points.
+    k : int
+        The direction runs from the ``k``-th point from the end (or the first point) to
+        the end point.
+
+    Returns
+    -------
+    (2,) float
+        Unit vector (zero for a run of coincident points).
+    """
+    d = xy[-1] - xy[-1 - min(k, xy.shape[0] - 1)]
+    n = np.hypot(*d)
+    return d / n if n > 0 else d
+
+
+def join_chains(
+    ep: EdgePoints,
+    chains: list[np.ndarray],
+    max_gap: float = 3.0,
+    max_angle: float = np.deg2rad(35.0),
+    max_offset: float = 1.0,
+    min_length: int = 6,
+    tangent_points: int = 4,
+) -> list[np.ndarray]:
+    """Join chains end to end across the small gaps left by cut-out junction pixels.
+
+    :func:`edge_chains` cuts out every pixel with three or more links; on a smooth edge a
+    pixel doubled by noise or by the staircase of a digital curve does that too, so one
+    smooth curve can end as several chains separated by 1-3 px.  Two chain ends are
+    joined when they are within ``max_gap`` pixels, their edge normals agree within
+    ``max_angle`` (same polarity), each end's outward tangent points at the other end
+    (the gap leaves each chain's last tangent line by at most ``max_offset`` pixels) and
+    the two tangents are antiparallel within ``max_angle``.  Each end joins at most one
+    other end (closest first); loops are not closed.  Joined curves may still turn
+    sharply at the join: :func:`split_arcs` cuts them at corners and reversals as usual.
+
+    Parameters
+    ----------
+    ep : EdgePoints
+    chains : list of (n,) int arrays
+        Ordered chains (:func:`edge_chains`, any ``min_length``).
+    max_gap : float
+        Largest distance (pixels) between the joined end points.
+    max_angle : float
+        Largest angle (radians) between the end normals and between the end tangents.
+    max_offset : float
+        Largest distance (pixels) of each end point from the other chain's end tangent
+        line.
+    min_length : int
+        Joined chains shorter than this are dropped.
+    tangent_points : int
+        The end tangent is the direction from the ``tangent_points``-th point from the end
+        to the end point.
+
+    Returns
+    -------
+    list of (n,) int arrays
+        The joined, ordered chains.
+    """
+    from scipy.spatial import cKDTree
+
+    nc = len(chains)
+    if nc < 2:
+        return [ch for ch in chains if ch.size >= min_length]
+    # ends: 2 c (start of chain c, pointing backwards) and 2 c + 1 (its end)
+    pos = np.zeros((2 * nc, 2))
+    tan = np.zeros((2 * nc, 2))
+    nrm = np.zeros((2 * nc, 2))
+    for c, ch in enumerate(chains):
+        xy = ep.xy[ch]
+        pos[2 * c], pos[2 * c + 1] = xy[0], xy[-1]
+        tan[2 * c], tan[2 * c + 1] = _end_tangent(xy[::-1], tangent_points), _end_tangent(xy, tangent_points)
+        nrm[2 * c], nrm[2 * c + 1] = ep.normal[ch[0]], ep.normal[ch[-1]]
+    pairs = cKDTree(pos).query_pairs(max_gap, output_type="ndarray")
+    if pairs.size == 0:
+        return [ch for ch in chains if ch.size >= min_length]
+    p, q = pairs[:, 0], pairs[:, 1]
+    cosmax = np.cos(max_angle)
+    g = pos[q] - pos[p]
+    dist = np.hypot(g[:, 0], g[:, 1])
+    cross_p = np.abs(tan[p, 0] * g[:, 1] - tan[p, 1] * g[:, 0])
+    cross_q = np.abs(tan[q, 0] * g[:, 1] - tan[q, 1] * g[:, 0])
+    ok = (p // 2 != q // 2)
+    ok &= np.sum(nrm[p] * nrm[q], -1) >= cosmax
+    ok &= -np.sum(tan[p] * tan[q], -1) >= cosmax
+    ok &= (np.sum(tan[p] * g, -1) >= 0) & (np.sum(tan[q] * g, -1) <= 0)
+    ok &= (cross_p <= max_offset) & (cross_q <= max_offset)
+    p, q, dist = p[ok], q[ok], dist[ok]
+    mate = np.full(2 * nc, -1)
+    root = np.arange(nc)
+
+    def find(c):
+        while root[c] != c:
+            root[c] = root[root[c]]
+            c = root[c]
+        return c
+
+    for k in np.argsort(dist, kind="stable"):
+        a, b = int(p[k]), int(q[k])
+        if mate[a] >= 0 or mate[b] >= 0:
+            continue
+        ra, rb = find(a // 2), find(b // 2)
+        if ra == rb:  # would close a loop
+            continue
+        root[ra] = rb
+        mate[a], mate[b] = b, a
+    out = []
+    seen = np.zeros(nc, dtype=bool)
+    for c in range(nc):
+        if seen[c]:
+            continue
+        # walk to one free end of this group of joined chains
+        end = 2 * c
+        while mate[end] >= 0:
+            end = mate[end] ^ 1  # leave the next chain through its other end
+        # end is now a free end; walk from it to the other free end
+        parts = []
+        start = end
+        while True:
+            cc = start // 2
+            seen[cc] = True
+            ch = chains[cc]
+            parts.append(ch if start % 2 == 0 else ch[::-1])
+            nxt = mate[start ^ 1]
+            if nxt < 0:
+                break
+            start = nxt
+        joined = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        if joined.size >= min_length:
+            out.append(joined)
+    return out
 
 
 @dataclass(frozen=True)

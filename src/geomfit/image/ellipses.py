@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ._io import as_gray
-from .edges import Arcs, EdgePoints, edge_chains, edge_points, split_arcs
+from .edges import Arcs, EdgePoints, edge_chains, edge_points, join_chains, split_arcs
 
 __all__ = ["DetectedEllipse", "Detection", "detect_ellipses", "DEFAULTS"]
 
@@ -335,8 +335,12 @@ def detect_ellipses(
     Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
     remaining arcs (``_seed_pairs``: compatible with one convex curve, their union an
     ellipse they determine, accepted only where edge points cover at least half of the
-    smaller gap between the two arcs).  The module constants ``MERGE_RATIO``,
-    ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_STD``, ``PAIR_BRIDGE`` ... document the switches.
+    smaller gap between the two arcs), and last from pairs of free arcs that follow each
+    other along one edge across a junction gap (``_adjacent_arcs``: flat sides of large
+    ellipses, cut into arcs that each turn too little to seed), accepted only when their
+    ellipse fits within ``ADJ_RESIDUAL``.  The module constants ``MERGE_RATIO``,
+    ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_STD``, ``PAIR_BRIDGE``, ``JOIN_GAP``,
+    ``ADJ_RESIDUAL`` ... document the switches.
 
     Examples
     --------
@@ -354,11 +358,12 @@ def detect_ellipses(
     ep = edge_points(gray, sigma=sigma, low=low, high=high)
     chains = edge_chains(ep, min_length=min_arc_points)
     arcs = split_arcs(ep, chains, min_points=min_arc_points)
+    adjacent = _adjacent_arcs(ep, arcs, min_arc_points) if JOIN_GAP > 0 else None
     found = _grow_and_fit(
         ep, arcs, min_axis=min_axis, max_axis=max_axis, min_support=min_support,
         max_residual=max_residual, tol=tol, cosmin=cosmin,
         min_seed_turning=np.deg2rad(min_seed_turning), min_seed_points=min_seed_points,
-        min_axis_ratio=min_axis_ratio, method=method, edge_sigma=sigma,
+        min_axis_ratio=min_axis_ratio, method=method, edge_sigma=sigma, adjacent=adjacent,
     )
     if max_ellipses is not None:
         found = found[: int(max_ellipses)]
@@ -367,12 +372,76 @@ def detect_ellipses(
     return found
 
 
+def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, min_points: int) -> np.ndarray:
+    """Pairs of arcs that follow each other on one smooth curve across a junction gap.
+
+    :func:`~geomfit.image.edges.edge_chains` cuts out every pixel with three or more
+    links; on a smooth edge, pixels doubled by noise or by the staircase of a digital
+    line do that too (on the synthetic scenes every ~5 px along some straight-ish edges),
+    so a large, flat ellipse side ends as several arcs that each turn too little to start
+    a hypothesis.  The chains are joined across such gaps
+    (:func:`~geomfit.image.edges.join_chains`, ``JOIN_GAP``, ``JOIN_ANGLE``) and the arcs
+    met consecutively along a joined chain are returned as pairs.  The arcs themselves are
+    not changed (joined chains also run along edges that continue each other smoothly
+    without being one curve; on the coffee photograph using them as arcs broke the rim).
+
+    Parameters
+    ----------
+    ep : EdgePoints
+    arcs : Arcs
+        The arcs of :func:`~geomfit.image.edges.split_arcs`.
+    min_points : int
+        Joined chains shorter than this are dropped.
+
+    Returns
+    -------
+    (P, 2) int
+        Arc index pairs (each once).
+    """
+    if not arcs.index:
+        return np.zeros((0, 2), dtype=int)
+    chains = edge_chains(ep, min_length=JOIN_MIN)
+    chains = join_chains(ep, chains, max_gap=JOIN_GAP, max_angle=np.deg2rad(JOIN_ANGLE),
+                         min_length=min_points)
+    arc_of = np.full(len(ep), -1)
+    for i, g in enumerate(arcs.index):
+        arc_of[g] = i
+    out = set()
+    for ch in chains:
+        a = arc_of[ch]
+        a = a[a >= 0]
+        if a.size < 2:
+            continue
+        seq = a[np.concatenate([[True], a[1:] != a[:-1]])]
+        for p, q in zip(seq[:-1], seq[1:]):
+            if p != q:
+                out.add((int(min(p, q)), int(max(p, q))))
+    return np.array(sorted(out), dtype=int).reshape(-1, 2)
+
+
 def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, tol, cosmin,
                   min_seed_turning, min_seed_points, min_axis_ratio, method,
-                  edge_sigma) -> list[DetectedEllipse]:
+                  edge_sigma, adjacent=None) -> list[DetectedEllipse]:
     """Hypotheses from single arcs, grown and fitted; then hypotheses from pairs of the
     arcs that no accepted ellipse explains (see :func:`_seed_pairs`), grown and fitted the
-    same way (the ellipses of the first pass keep their edge points)."""
+    same way (the ellipses of the first pass keep their edge points); then hypotheses from
+    pairs of free, clean arcs that follow each other across a junction gap (``adjacent``,
+    see :func:`_adjacent_arcs`), accepted only with a final RMS <= ``ADJ_RESIDUAL``.
+
+    Parameters
+    ----------
+    ep : EdgePoints
+    arcs : Arcs
+    adjacent : (P, 2) int array or None
+        Arc pairs for the third pass (None: no third pass).
+    **kwargs
+        The detection settings of :func:`detect_ellipses` (keyword only).
+
+    Returns
+    -------
+    list of DetectedEllipse
+        Ordered by covered perimeter, largest first.
+    """
     na = len(arcs.index)
     if na == 0:
         return []
@@ -432,6 +501,27 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                              ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
         if okv.any():
             _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
+    # 3. pairs of free arcs that continue each other across a junction gap
+    #    (``_adjacent_arcs``) whose union is one smooth conic arc turning enough; their
+    #    ellipses must fit within ADJ_RESIDUAL (the precision guard of this pass)
+    if adjacent is not None and adjacent.shape[0]:
+        free = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
+        rough = arc_rms > max_residual
+        adj = adjacent[free[adjacent].all(-1) & ~rough[adjacent].any(-1)]
+        adj = adj[(arcs.turning[adj].sum(-1) >= min_seed_turning) & (arc_n[adj].sum(-1) >= min_seed_points)]
+        adj = adj[~(shaped[adj[:, 0]] & shaped[adj[:, 1]])] if MAX_PAIRS > 0 else adj
+        if adj.shape[0]:
+            groups = [np.concatenate([arcs.index[p], arcs.index[q]]) for p, q in adj]
+            pooled = np.sqrt(ctx["arc_ss"][adj].sum(-1) / arc_n[adj].sum(-1))
+            okg, ug, _ = _check_groups(groups, pooled, ep, tol, max_residual, SEED_AXIS * min_axis, max_axis)
+            adj, ug = adj[okg], ug[okg]
+            if adj.shape[0]:
+                member = np.zeros((adj.shape[0], na), dtype=bool)
+                member[np.arange(adj.shape[0]), adj[:, 0]] = True
+                member[np.arange(adj.shape[0]), adj[:, 1]] = True
+                member, uu = _grow(member, ug, np.zeros(ug.shape + (6,)), sx, sn, **ctx)
+                ctx3 = dict(ctx, max_residual=min(max_residual, ADJ_RESIDUAL))
+                _accept(member, uu, arc_of, claimed, out, **ctx3)
     out.sort(key=lambda e: -e.support * e.perimeter)
     return out
 
@@ -715,6 +805,19 @@ MAX_CLAIMED = 0.5
 #: at most this many hypotheses are grown (the longest seed arcs): bounds the time on large,
 #: busy photographs (growing costs hypotheses x arcs)
 MAX_HYPOTHESES = 200
+#: chain pieces of one smooth curve cut apart at junction pixels are joined end to end
+#: across gaps of at most JOIN_GAP px (:func:`geomfit.image.edges.join_chains`; 0: off);
+#: pieces of at least JOIN_MIN pixels take part
+JOIN_GAP = 5.0
+JOIN_ANGLE = 35.0
+JOIN_MIN = 2
+#: precision guard of the third pass (hypotheses from adjacent arcs, ``_adjacent_arcs``):
+#: its ellipses are reported only when their final fit has an RMS residual of at most
+#: ADJ_RESIDUAL px.  The pass is meant for clean edges cut apart at junction gaps; at
+#: MERGE_FLOOR (the residual below which the merge test cannot tell arcs apart) it takes
+#: no edges of textured surfaces (coffee photograph: 0.45 gave 5 false ellipses, RMS
+#: 0.21-0.39) and keeps the synthetic gain (seeds 200-399: 482 found instead of 484)
+ADJ_RESIDUAL = MERGE_FLOOR
 #: growing candidates may also lie within BAND_NSIG standard deviations of the current
 #: conic's curve band (its uncertainty away from its arcs, see ``_agreement``).  Off (0):
 #: on the coffee photograph 2.5 found no more true ellipses and let wrong arcs in early
