@@ -850,14 +850,9 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
     f = est.refit(xc, wc, method, u0=u0)
     u = np.asarray(f.u, dtype=float).reshape(p, -1)
     okp = np.isfinite(u).all(axis=-1)
-    model = est.model
-    fin = np.isfinite(x).all(axis=-1)
-    xs = np.where(fin[..., None], x, 0.0)
-    xi = model.embed(xs)
-    if hasattr(model, "jacobian_rows"):
-        tr = model.jacobian_rows(xs)
-    else:
-        tr = np.swapaxes(model.jacobian(xs), -1, -2)
+    from .estimators import embedded_rows
+
+    fin, xi, tr = embedded_rows(est.model, x)
     uz = np.where(okp[:, None], u, 0.0)
     r = np.einsum("pni,pi->pn", xi, uz)
     gu = np.einsum("pndi,pi->pnd", tr, uz)

@@ -94,20 +94,27 @@ class SampsonData:
     d: int
 
 
+def embedded_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(fin, xi, trows)`` of points ``x`` (..., N, d): the finite-point mask (..., N),
+    ``xi`` (..., N, n) and the rows of ``T^T`` (..., N, d, n), both evaluated at 0 for
+    non-finite points (the model's ``jacobian_rows`` when it has one)."""
+    fin = np.isfinite(x).all(axis=-1)
+    xs = np.where(fin[..., None], x, 0.0)
+    xi = model.embed(xs)
+    if hasattr(model, "jacobian_rows"):
+        tr = model.jacobian_rows(xs)
+    else:
+        tr = np.swapaxes(model.jacobian(xs), -1, -2)
+    return fin, xi, tr
+
+
 def prepare_sampson(model, x: np.ndarray) -> SampsonData:
     """Embed ``x`` (N, d) once for repeated :func:`sampson_distances` calls.
 
     Non-finite points get ``xi = 0`` rows and are given infinite distances later (their
     ``T`` rows are zeroed too, see :func:`sampson_distances`).
     """
-    x = np.asarray(x, dtype=float)
-    fin = np.isfinite(x).all(axis=-1)
-    xs = np.where(fin[:, None], x, 0.0)
-    xi = model.embed(xs)
-    if hasattr(model, "jacobian_rows"):
-        tr = model.jacobian_rows(xs)  # (N, d, n)
-    else:
-        tr = np.swapaxes(model.jacobian(xs), -1, -2)
+    fin, xi, tr = embedded_rows(model, np.asarray(x, dtype=float))  # tr (N, d, n)
     xi = np.where(fin[:, None], xi, np.nan)
     n = xi.shape[-1]
     return SampsonData(xi=np.ascontiguousarray(xi), trows=np.ascontiguousarray(tr.reshape(-1, n)), d=x.shape[-1])
@@ -139,15 +146,8 @@ def leverage_terms(model, x: np.ndarray, u: np.ndarray):
     covariance) and the finite-point mask (..., N); non-finite points are evaluated at 0."""
     from ..fit import tangent_projector
 
-    x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
-    fin = np.isfinite(x).all(axis=-1)
-    xs = np.where(fin[..., None], x, 0.0)
-    xi = model.embed(xs)
-    if hasattr(model, "jacobian_rows"):
-        tr = model.jacobian_rows(xs)
-    else:
-        tr = np.swapaxes(model.jacobian(xs), -1, -2)
+    fin, xi, tr = embedded_rows(model, np.asarray(x, dtype=float))
     q = np.sum(np.einsum("...ndi,...i->...nd", tr, u) ** 2, axis=-1)
     proj = tangent_projector(model, u)
     pxi = np.einsum("...ij,...nj->...ni", proj, xi)
