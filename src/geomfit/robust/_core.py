@@ -485,13 +485,20 @@ def _bounded_influence(est, x, prep, mask, t, method, u0, c):
     return mask, w, u_c
 
 
-def _check_params(threshold, scoring, confidence, min_trials, max_trials, batch_size, lo_iterations):
+def _positive(value, message: str) -> float:
+    """``float(value)`` when it is a positive finite number, else InvalidParameterError
+    with ``message`` (formatted with ``value``)."""
     try:
-        t = float(threshold)
+        v = float(value)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"threshold must be a number (pixels), got {threshold!r}") from None
-    if not (math.isfinite(t) and t > 0):
-        raise InvalidParameterError(f"threshold must be a positive finite number of pixels, got {threshold!r}")
+        raise InvalidParameterError(message.format(value=value)) from None
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidParameterError(message.format(value=value))
+    return v
+
+
+def _check_params(threshold, scoring, confidence, min_trials, max_trials, batch_size, lo_iterations):
+    t = _positive(threshold, "threshold must be a positive finite number of pixels, got {value!r}")
     if scoring not in SCORINGS:
         raise InvalidParameterError(f"scoring must be one of {SCORINGS}, got {scoring!r}")
     if not (0.0 < float(confidence) < 1.0):
@@ -669,12 +676,7 @@ def ransac(
     if score_threshold is None:
         ts = t * float(getattr(est, "score_scale", 1.0))
     else:
-        try:
-            ts = float(score_threshold)
-        except (TypeError, ValueError):
-            raise InvalidParameterError(f"score_threshold must be a number > 0, got {score_threshold!r}") from None
-        if not (math.isfinite(ts) and ts > 0):
-            raise InvalidParameterError(f"score_threshold must be a number > 0, got {score_threshold!r}")
+        ts = _positive(score_threshold, "score_threshold must be a number > 0, got {value!r}")
     from ..methods import get_method
 
     if leverage is None:
@@ -682,12 +684,7 @@ def ransac(
     if isinstance(influence, str) and influence == "auto":
         influence = getattr(est, "influence_bound", None)
     if influence is not None:
-        try:
-            influence = float(influence)
-        except (TypeError, ValueError):
-            raise InvalidParameterError(f"influence must be a number > 0 or None, got {influence!r}") from None
-        if not (math.isfinite(influence) and influence > 0):
-            raise InvalidParameterError(f"influence must be a number > 0 or None, got {influence!r}")
+        influence = _positive(influence, "influence must be a number > 0 or None, got {value!r}")
     lo_m = lo_method or est.lo_method
     fin_m = final_method or est.final_method
     get_method(lo_m)
