@@ -356,9 +356,12 @@ def detect_ellipses(
         max_axis = 2.0 * float(np.hypot(h, w))
     cosmin = float(np.cos(np.deg2rad(max_normal_angle)))
     ep = edge_points(gray, sigma=sigma, low=low, high=high)
-    chains = edge_chains(ep, min_length=min_arc_points)
-    arcs = split_arcs(ep, chains, min_points=min_arc_points)
-    adjacent = _adjacent_arcs(ep, arcs, min_arc_points) if JOIN_GAP > 0 else None
+    # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
+    # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
+    join = JOIN_GAP > 0
+    chains = edge_chains(ep, min_length=min(JOIN_MIN, min_arc_points) if join else min_arc_points)
+    arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_points=min_arc_points)
+    adjacent = _adjacent_arcs(ep, arcs, chains, min_arc_points) if join else None
     found = _grow_and_fit(
         ep, arcs, min_axis=min_axis, max_axis=max_axis, min_support=min_support,
         max_residual=max_residual, tol=tol, cosmin=cosmin,
@@ -372,7 +375,7 @@ def detect_ellipses(
     return found
 
 
-def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, min_points: int) -> np.ndarray:
+def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], min_points: int) -> np.ndarray:
     """Pairs of arcs that follow each other on one smooth curve across a junction gap.
 
     :func:`~geomfit.image.edges.edge_chains` cuts out every pixel with three or more
@@ -390,6 +393,9 @@ def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, min_points: int) -> np.ndarray:
     ep : EdgePoints
     arcs : Arcs
         The arcs of :func:`~geomfit.image.edges.split_arcs`.
+    chains : list of (n,) int arrays
+        The chains of :func:`~geomfit.image.edges.edge_chains` with pieces of at least
+        ``JOIN_MIN`` pixels.
     min_points : int
         Joined chains shorter than this are dropped.
 
@@ -400,7 +406,6 @@ def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, min_points: int) -> np.ndarray:
     """
     if not arcs.index:
         return np.zeros((0, 2), dtype=int)
-    chains = edge_chains(ep, min_length=JOIN_MIN)
     chains = join_chains(ep, chains, max_gap=JOIN_GAP, max_angle=np.deg2rad(JOIN_ANGLE),
                          min_length=min_points)
     arc_of = np.full(len(ep), -1)
