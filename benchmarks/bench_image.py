@@ -1,6 +1,7 @@
 """Speed of geomfit.image on the issue-7 examples (and its accuracy on synthetic scenes).
 
-Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50]
+Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 0]
+                                       [--jobs 1] [--list] [--no-timing]
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
@@ -8,7 +9,11 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50]
   imports of numpy / scipy / scikit-image included, as for one CLI call).
 * Synthetic 240 x 320 scenes (``geomfit.image.synthetic.random_scene``, seeds 0..N-1):
   time per image, precision, recall of ellipses with >= 90 degrees of visible boundary,
-  and the errors on full ellipses.
+  and the errors on full ellipses (``geomfit.image.synthetic.score_detections``, the
+  scoring of the tests).  ``--first-seed 200 --scenes 200`` scores held-out scenes;
+  ``--list`` names every miss, false detection and full ellipse outside the issue's
+  tolerances (centre or semi-axes 0.5 px, angle 1 degree); ``--jobs`` runs scenes in
+  parallel processes (the time per image is then per process).
 """
 
 from __future__ import annotations
@@ -43,25 +48,87 @@ COLD = {
 }
 
 
+def _scene(seed: int):
+    from geomfit.image import detect_ellipses
+    from geomfit.image.synthetic import random_scene, score_detections
+
+    sc = random_scene(seed)
+    t0 = time.perf_counter()
+    det = detect_ellipses(sc.image)
+    dt = time.perf_counter() - t0
+    score = score_detections(sc, det)
+    n90 = sum(t.visible_deg >= 90 for t in sc.ellipses)
+    info = {
+        "missed": [(i, sc.ellipses[i].semi_axes, sc.ellipses[i].visible_deg) for i in score.missed],
+        "false": [(tuple(np.round(det[k].center, 1).tolist()), tuple(np.round(det[k].semi_axes, 1).tolist()))
+                  for k in score.false],
+    }
+    return seed, dt, score, n90, info
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenes", type=int, default=50)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--list", action="store_true", help="name each miss, false detection, accuracy failure")
+    ap.add_argument("--no-timing", action="store_true", help="skip the coffee / motorcycle timings")
     args = ap.parse_args(argv)
 
+    if not args.no_timing:
+        timings(args.repeat)
+    if args.scenes <= 0:
+        return 0
+    seeds = range(args.first_seed, args.first_seed + args.scenes)
+    if args.jobs > 1:
+        from multiprocessing import Pool
+
+        with Pool(args.jobs) as pool:
+            results = pool.map(_scene, seeds)
+    else:
+        results = [_scene(s) for s in seeds]
+    tp = fp = n90 = found90 = 0
+    errs, total = [], 0.0
+    for seed, dt, score, n, info in results:
+        total += dt
+        tp, fp = tp + score.true_positives, fp + score.false_positives
+        n90, found90 = n90 + n, found90 + n - len(score.missed)
+        errs += [e[1:] for e in score.errors]
+        if args.list:
+            for i, ax, vis in info["missed"]:
+                print(f"seed {seed}: missed #{i} {ax[0]:.1f} x {ax[1]:.1f}, {vis:.0f} deg visible")
+            for c, ax in info["false"]:
+                print(f"seed {seed}: false detection at {c}, {ax[0]} x {ax[1]}")
+            for i, ce, ae, ang, ratio in score.errors:
+                if ce > 0.5 or ae > 0.5 or ang > 1.0:
+                    print(f"seed {seed}: full #{i} off: centre {ce:.2f} px, semi-axes {ae:.2f} px, "
+                          f"angle {ang:.2f} deg (b/a {ratio:.2f})")
+    errs = np.array(errs).reshape(-1, 4)
+    print(f"\nsynthetic 240x320 scenes {seeds.start}..{seeds.stop - 1}: "
+          f"{total / args.scenes * 1000:.0f} ms per image")
+    print(f"precision {tp}/{tp + fp} = {tp / max(tp + fp, 1):.3f}; recall (>= 90 deg visible) "
+          f"{found90}/{n90}")
+    if len(errs):
+        ok = (errs[:, 0] <= 0.5) & (errs[:, 1] <= 0.5) & (errs[:, 2] <= 1.0)
+        print(f"full ellipses {len(errs)}: centre error median {np.median(errs[:, 0]):.3f} "
+              f"max {errs[:, 0].max():.3f} px, semi-axis error median {np.median(errs[:, 1]):.3f} "
+              f"max {errs[:, 1].max():.3f} px, angle error median {np.median(errs[:, 2]):.3f} "
+              f"max {errs[:, 2].max():.3f} deg; within tolerance {int(ok.sum())}/{len(errs)}")
+    return 0
+
+
+def timings(repeat: int) -> None:
     import skimage.data
 
     from geomfit.image import detect_ellipses, epipolar_geometry
-    from geomfit.image.ellipses import _conic_eval
-    from geomfit.image.synthetic import random_scene
-    from geomfit.models.conic import ellipse_to_conic
 
     coffee = skimage.data.coffee()
     left, right, _ = skimage.data.stereo_motorcycle()
     found = detect_ellipses(coffee)
     res = epipolar_geometry(left, right)
-    t_det = best_time(lambda: detect_ellipses(coffee), args.repeat)
-    t_epi = best_time(lambda: epipolar_geometry(left, right), args.repeat)
+    t_det = best_time(lambda: detect_ellipses(coffee), repeat)
+    t_epi = best_time(lambda: epipolar_geometry(left, right), repeat)
     print(f"{'task':<24}{'warm (s)':>10}{'cold (s)':>10}  result")
     for name, warm, note in (
         ("detect coffee", t_det, f"{len(found)} ellipses"),
@@ -70,41 +137,6 @@ def main(argv=None) -> int:
         out = subprocess.run([sys.executable, "-c", COLD[name]], capture_output=True, text=True)
         cold = float(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else float("nan")
         print(f"{name:<24}{warm:>10.2f}{cold:>10.2f}  {note}")
-
-    tp = fp = 0
-    n90 = found90 = 0
-    errs = []
-    total = 0.0
-    for seed in range(args.scenes):
-        sc = random_scene(seed)
-        t0 = time.perf_counter()
-        det = detect_ellipses(sc.image)
-        total += time.perf_counter() - t0
-        u = np.array([ellipse_to_conic(t.center, t.semi_axes, t.angle) for t in sc.ellipses])
-        on = []
-        for d in det:
-            dist, _ = _conic_eval(u, d.points)
-            o = (np.abs(dist) <= 1.5).mean(-1) >= 0.8
-            on.append(o)
-            tp += int(o.any())
-            fp += int(not o.any())
-        for i, t in enumerate(sc.ellipses):
-            m = [d for d, o in zip(det, on) if o[i] and np.hypot(*(d.center - t.center)) < 0.25 * t.semi_axes[0]]
-            if t.visible_deg >= 90:
-                n90 += 1
-                found90 += bool(m)
-            if t.full and m:
-                errs.append([np.hypot(*(m[0].center - t.center)),
-                             np.abs(m[0].semi_axes - np.array(t.semi_axes)).max()])
-    if args.scenes <= 0:
-        return 0
-    errs = np.array(errs)
-    print(f"\nsynthetic 240x320 scenes: {args.scenes}, {total / args.scenes * 1000:.0f} ms per image")
-    print(f"precision {tp}/{tp + fp} = {tp / max(tp + fp, 1):.3f}; recall (>= 90 deg visible) "
-          f"{found90}/{n90}; full ellipses {len(errs)}: centre error median {np.median(errs[:, 0]):.3f} "
-          f"max {errs[:, 0].max():.3f} px, semi-axis error median {np.median(errs[:, 1]):.3f} "
-          f"max {errs[:, 1].max():.3f} px")
-    return 0
 
 
 if __name__ == "__main__":

@@ -23,49 +23,18 @@ from geomfit.image import (
 )
 from geomfit.image.edges import EdgePoints, join_chains
 from geomfit.image.ellipses import _conic_eval
-from geomfit.image.synthetic import Shape, random_scene, render, truth_of
-from geomfit.models.conic import ellipse_to_conic
+from geomfit.image.synthetic import Shape, random_scene, render, score_detections, truth_of
 
 DATA = Path(__file__).parent / "data"
 
 
 # --------------------------------------------------------------------------- helpers
-def _angle_err_deg(a: float, b: float) -> float:
-    return abs(np.degrees((a - b + np.pi / 2) % np.pi - np.pi / 2))
-
-
-def _on_truth(det, truths, tol: float = 1.5, frac: float = 0.8) -> np.ndarray:
-    """(E,) bool: which true ellipses this detection's edge points lie on."""
-    u = np.array([ellipse_to_conic(t.center, t.semi_axes, t.angle) for t in truths])
-    d, _ = _conic_eval(u, det.points)
-    return (np.abs(d) <= tol).mean(-1) >= frac
-
-
 def _score_scene(scene, found):
-    """(true positives, false positives, missed >=90-degree ellipses, full-ellipse errors)."""
-    tp = fp = 0
-    for det in found:
-        if _on_truth(det, scene.ellipses).any():
-            tp += 1
-        else:
-            fp += 1
-    missed, errs = [], []
-    for i, t in enumerate(scene.ellipses):
-        match = [
-            d for d in found
-            if _on_truth(d, scene.ellipses)[i] and np.hypot(*(d.center - t.center)) < 0.25 * t.semi_axes[0]
-        ]
-        if t.visible_deg >= 90 and not match:
-            missed.append((i, t))
-        if t.full and match:
-            d = match[0]
-            errs.append((
-                float(np.hypot(*(d.center - np.array(t.center)))),
-                float(np.abs(d.semi_axes - np.array(t.semi_axes)).max()),
-                _angle_err_deg(d.angle, t.angle),
-                t.semi_axes[1] / t.semi_axes[0],
-            ))
-    return tp, fp, missed, errs
+    """(true positives, false positives, missed >=90-degree ellipses, full-ellipse errors
+    (centre, semi-axis, angle, b/a))."""
+    s = score_detections(scene, found)
+    return (s.true_positives, s.false_positives, [(i, scene.ellipses[i]) for i in s.missed],
+            [e[1:] for e in s.errors])
 
 
 # --------------------------------------------------------------------------- synthetic

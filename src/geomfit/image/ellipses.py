@@ -682,16 +682,41 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         )
 
 
+def _interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, tree, radius: float) -> np.ndarray:
+    """(K,) bool: which points ``pts`` (K, 2) of the ellipse ``u`` (6,) have a foreign edge
+    pixel (one more than ``FOREIGN_DIST`` px off the ellipse) within ``radius``: the
+    smoothing of the edge detector mixes the two edges' gradients, which pulls the point
+    off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away)."""
+    nb = tree.query_ball_point(pts, radius, return_sorted=False)
+    cnt = np.fromiter((len(x) for x in nb), dtype=int, count=len(nb))
+    if cnt.sum() == 0:
+        return np.zeros(len(pts), dtype=bool)
+    idx = np.concatenate([np.asarray(x, dtype=int) for x in nb])
+    uniq, inv = np.unique(idx, return_inverse=True)
+    d, _ = _conic_eval(u[None], ep.xy[uniq])
+    with np.errstate(invalid="ignore"):
+        foreign = ~(np.abs(d[0]) <= FOREIGN_DIST)
+    owner = np.repeat(np.arange(len(pts)), cnt)
+    return np.bincount(owner, weights=foreign[inv], minlength=len(pts)) > 0
+
+
 def _trim(fits, ep, method, sigma, min_axis, max_axis):
     """Refit each accepted ``(fit, rms, group)`` without its outlying points (residual
     above ``TRIM_NSIG`` robust standard deviations, ``1.4826 MAD``, and above
     ``TRIM_FLOOR`` px): edges of clutter touching an ellipse, and ellipse edge points
-    pulled off by a nearby edge, pass the gathering tolerance but bias the fit.  Returns
-    per fit ``(fit, rms, group, center, semi_axes, angle)`` or None (nothing trimmed, or
-    the refit is not a valid ellipse)."""
+    pulled off by a nearby edge, pass the gathering tolerance but bias the fit.  The
+    points with a foreign edge within ``INTERFERENCE_SIGMAS * sigma`` (see
+    :func:`_interfered`) are left out too, as long as at least ``INTERFERENCE_KEEP`` of the
+    points and of the support remain.  Returns per fit ``(fit, rms, group, center,
+    semi_axes, angle)`` or None (nothing trimmed, or the refit is not a valid ellipse)."""
     out: list = [None] * len(fits)
     if TRIM_NSIG <= 0 or not fits:
         return out
+    tree = None
+    if INTERFERENCE_SIGMAS > 0 and len(ep):
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(ep.xy)
     groups, which = [], []
     for k, (fk, _, g) in enumerate(fits):
         r = np.abs(np.asarray(fk.residuals)[: g.size])
@@ -699,7 +724,18 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
             continue
         lim = max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)
         keep = r <= lim
-        if keep.all() or keep.sum() < max(6, TRIM_KEEP * g.size):
+        if tree is not None:
+            near = _interfered(np.asarray(fk.u), ep.xy[g], ep, tree, INTERFERENCE_SIGMAS * sigma)
+            clean = keep & ~near
+            if near.any() and clean.sum() >= max(6, INTERFERENCE_KEEP * g.size):
+                okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
+                if okv[0] and _support(cen[0], semi[0], ang[0], ep.xy[g[clean]]) >= INTERFERENCE_KEEP * (
+                    _support(cen[0], semi[0], ang[0], ep.xy[g])
+                ):
+                    keep = clean
+        if keep.all() or keep.sum() < max(6, min(TRIM_KEEP, INTERFERENCE_KEEP) * g.size):
+            continue
+        if (keep.sum() < TRIM_KEEP * g.size) and not (tree is not None and keep is clean):
             continue
         groups.append(g[keep])
         which.append(k)
@@ -853,6 +889,12 @@ PAIR_BRIDGE = 0.5
 TRIM_NSIG = 3.0
 TRIM_FLOOR = 0.2
 TRIM_KEEP = 0.8
+#: ... and its points with an edge pixel more than FOREIGN_DIST px off the ellipse within
+#: INTERFERENCE_SIGMAS edge-detector sigmas (``_interfered``), unless fewer than
+#: INTERFERENCE_KEEP of the points or of the support would remain (0 switches it off)
+INTERFERENCE_SIGMAS = 3.0
+FOREIGN_DIST = 1.0
+INTERFERENCE_KEEP = 0.5
 
 
 def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, min_axis,

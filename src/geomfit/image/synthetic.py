@@ -15,7 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Shape", "TrueEllipse", "SyntheticScene", "render", "random_scene", "ellipse_boundary"]
+__all__ = [
+    "Shape", "TrueEllipse", "SyntheticScene", "SceneScore", "render", "random_scene", "ellipse_boundary",
+    "score_detections",
+]
 
 
 @dataclass(frozen=True)
@@ -279,3 +282,101 @@ def random_scene(
     return SyntheticScene(
         image=img, clean=clean, shapes=shapes, ellipses=truth_of(shapes, shape, background), noise=noise
     )
+
+
+@dataclass(frozen=True)
+class SceneScore:
+    """How a detector did on one :class:`SyntheticScene` (see :func:`score_detections`).
+
+    Attributes
+    ----------
+    true_positives, false_positives : int
+        Detections on / off a rendered ellipse.
+    false : list of int
+        Indices (into the detections) of the false positives.
+    missed : list of int
+        Indices (into ``scene.ellipses``) of ellipses with at least ``min_visible_deg`` of
+        visible boundary that no detection matches.
+    errors : list of tuple
+        For each matched full ellipse: ``(index, centre error (px), largest semi-axis
+        error (px), angle error (degrees), b / a)``.
+    """
+
+    true_positives: int
+    false_positives: int
+    false: list[int]
+    missed: list[int]
+    errors: list[tuple[int, float, float, float, float]]
+
+
+def _sampson_distance(center, semi_axes, angle, pts: np.ndarray) -> np.ndarray:
+    """First-order distances of ``pts`` (K, 2) to an ellipse (the conic's value over its
+    gradient norm, in pixels)."""
+    ct, st = np.cos(angle), np.sin(angle)
+    dx, dy = pts[:, 0] - center[0], pts[:, 1] - center[1]
+    u = (ct * dx + st * dy) / semi_axes[0]
+    v = (-st * dx + ct * dy) / semi_axes[1]
+    q = u * u + v * v - 1.0
+    gu, gv = 2 * u / semi_axes[0], 2 * v / semi_axes[1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return q / np.hypot(gu, gv)
+
+
+def score_detections(
+    scene: SyntheticScene, found, tol: float = 1.5, frac: float = 0.8, center_frac: float = 0.25,
+    min_visible_deg: float = 90.0,
+) -> SceneScore:
+    """Score detected ellipses against a scene's truth.
+
+    A detection is *on* a true ellipse when at least ``frac`` of its edge points lie within
+    ``tol`` px of it (first-order distance); it *matches* that ellipse when it is on it and
+    its centre is within ``center_frac`` times the true semi-major axis.  A detection on no
+    true ellipse is a false positive.
+
+    Parameters
+    ----------
+    scene : SyntheticScene
+    found : sequence of objects with ``center``, ``semi_axes``, ``angle`` and ``points``
+        (K, 2), e.g. :class:`geomfit.image.DetectedEllipse`
+    tol, frac, center_frac, min_visible_deg : float
+
+    Returns
+    -------
+    SceneScore
+
+    Examples
+    --------
+    >>> from geomfit.image import detect_ellipses
+    >>> scene = random_scene(3)
+    >>> s = score_detections(scene, detect_ellipses(scene.image))
+    >>> s.false_positives, s.missed
+    (0, [])
+    """
+    truths = scene.ellipses
+    on = np.zeros((len(found), len(truths)), dtype=bool)
+    for i, det in enumerate(found):
+        pts = np.asarray(det.points, dtype=float).reshape(-1, 2)
+        for j, t in enumerate(truths):
+            d = _sampson_distance(t.center, t.semi_axes, t.angle, pts)
+            on[i, j] = pts.shape[0] > 0 and float(np.mean(np.abs(d) <= tol)) >= frac
+    tp = int(on.any(1).sum())
+    missed, errors = [], []
+    for j, t in enumerate(truths):
+        match = [
+            i for i in range(len(found))
+            if on[i, j] and np.hypot(*(np.asarray(found[i].center) - t.center)) < center_frac * t.semi_axes[0]
+        ]
+        if t.visible_deg >= min_visible_deg and not match:
+            missed.append(j)
+        if t.full and match:
+            d = found[match[0]]
+            dang = (float(d.angle) - t.angle + np.pi / 2) % np.pi - np.pi / 2
+            errors.append((
+                j,
+                float(np.hypot(*(np.asarray(d.center) - t.center))),
+                float(np.abs(np.asarray(d.semi_axes) - t.semi_axes).max()),
+                float(abs(np.degrees(dang))),
+                t.semi_axes[1] / t.semi_axes[0],
+            ))
+    false = [i for i in range(len(found)) if not on[i].any()]
+    return SceneScore(tp, len(false), false, missed, errors)
