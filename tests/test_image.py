@@ -161,6 +161,27 @@ def test_join_chains_bridges_junction_gaps_only_along_the_edge():
     assert np.all(np.diff(xy[joined, 0]) * np.sign(xy[joined[-1], 0] - xy[joined[0], 0]) > 0)
 
 
+@pytest.mark.parametrize("seed", [215, 349, 360])
+def test_points_near_other_edges_are_left_out_of_the_final_fit(seed, monkeypatch):
+    """Held-out scenes whose full ellipse passes 2-4 px from another edge: the smoothing
+    pulls those edge points off by up to 0.5 px, which tilted the fitted angle by more than
+    1 degree; leaving out the points with a foreign edge within 3 sigma
+    (``INTERFERENCE_SIGMAS``) brings it back within the issue's 1 degree."""
+    import geomfit.image.ellipses as E
+
+    scene = random_scene(seed)
+
+    def angle_errors():
+        s = score_detections(scene, detect_ellipses(scene.image))
+        assert s.false_positives == 0 and s.missed == []
+        return [e[3] for e in s.errors]
+
+    with_guard = angle_errors()
+    assert max(with_guard) < 1.0
+    monkeypatch.setattr(E, "INTERFERENCE_SIGMAS", 0.0)
+    assert max(angle_errors()) > 1.0
+
+
 def test_flat_sides_cut_at_junction_gaps_are_found():
     """Held-out scene 341: a 66 x 29 ellipse, 265 degrees visible, whose flat sides are
     cut into short, little-turning arcs at junction gaps; only the third pass (adjacent

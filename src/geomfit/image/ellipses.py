@@ -11,7 +11,10 @@ neighbours before reaching the far side); their ellipses must be linked by edge 
 between the two arcs.  Finally each ellipse is refitted on all the edge points near it
 with an optimal method (FNS by default:
 minimizes the Sampson error ``J``, seed 003 eq. 3.2 / MATH.md sec. 2) and report its error
-bars (first-order covariance = the KCR bound at the estimate, MATH.md sec. 4).
+bars (first-order covariance = the KCR bound at the estimate, MATH.md sec. 4).  The
+reported fit leaves out the points whose residual is an outlier and, where enough remain,
+those within three smoothing sigmas of another edge: the edge detector's smoothing mixes
+the two edges there and moves the points by up to ~0.5 px.
 """
 
 from __future__ import annotations
@@ -67,7 +70,8 @@ class DetectedEllipse:
     support : float
         Fraction of the perimeter covered by the edge points gathered on the ellipse
         (arc-length weighted bins): ``points`` plus the outliers left out of the final
-        fit (see ``TRIM_NSIG``).
+        fit (see ``TRIM_NSIG``) and the points left out for lying within reach of
+        another edge (see ``INTERFERENCE_SIGMAS``).
     residual : float
         RMS Sampson distance of the points to the ellipse (pixels).
     fit : ConicFit
@@ -724,18 +728,17 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
             continue
         lim = max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)
         keep = r <= lim
+        if keep.sum() < max(6, TRIM_KEEP * g.size):
+            keep = np.ones(g.size, dtype=bool)  # too many outliers to trim them
         if tree is not None:
-            near = _interfered(np.asarray(fk.u), ep.xy[g], ep, tree, INTERFERENCE_SIGMAS * sigma)
-            clean = keep & ~near
-            if near.any() and clean.sum() >= max(6, INTERFERENCE_KEEP * g.size):
+            clean = keep & ~_interfered(np.asarray(fk.u), ep.xy[g], ep, tree, INTERFERENCE_SIGMAS * sigma)
+            if not clean.all() and clean.sum() >= max(6, INTERFERENCE_KEEP * g.size):
                 okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
                 if okv[0] and _support(cen[0], semi[0], ang[0], ep.xy[g[clean]]) >= INTERFERENCE_KEEP * (
                     _support(cen[0], semi[0], ang[0], ep.xy[g])
                 ):
                     keep = clean
-        if keep.all() or keep.sum() < max(6, min(TRIM_KEEP, INTERFERENCE_KEEP) * g.size):
-            continue
-        if (keep.sum() < TRIM_KEEP * g.size) and not (tree is not None and keep is clean):
+        if keep.all():
             continue
         groups.append(g[keep])
         which.append(k)
