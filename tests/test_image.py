@@ -191,6 +191,17 @@ def test_flat_sides_cut_at_junction_gaps_are_found():
     assert fp == 0 and missed == []
 
 
+@pytest.mark.parametrize("seed", [265, 304, 356])
+def test_large_occluded_ellipses_from_flat_arcs(seed):
+    """Held-out scenes with a large occluded ellipse (75-90 px, 200-265 degrees visible)
+    whose flat sides are cut into arcs that turn too little to seed: 265 and 356 come from
+    the third pass (judged on the trimmed fit's RMS, ``ADJ_RESIDUAL``), 304 from a pair of
+    flat arcs (``PAIR_TURNING``) whose gap is bridged by edge points in no arc."""
+    scene = random_scene(seed)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert s.false_positives == 0 and s.missed == []
+
+
 # --------------------------------------------------------------------------- input handling
 def test_gray_color_alpha_and_dtypes_agree():
     scene = random_scene(1003, n_ellipses=(2, 2), n_clutter=(1, 1), n_occluders=(0, 0), noise=0.0)

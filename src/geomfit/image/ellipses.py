@@ -495,7 +495,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     # 2. pairs of arcs that no accepted ellipse explains (growing from one arc is greedy:
     #    it can drift away along rough neighbours before reaching the far side)
     free = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
-    cand = np.flatnonzero(shaped & free)
+    pair_shaped = (arcs.turning >= np.deg2rad(PAIR_TURNING)) & (arc_n >= min_seed_points) & (rms <= max_residual)
+    cand = np.flatnonzero(pair_shaped & free)
     pairs, upair = _seed_pairs(cand, sx, sn, **ctx)
     if pairs.shape[0]:
         member = np.zeros((pairs.shape[0], na), dtype=bool)
@@ -504,10 +505,25 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
         member, uu = _grow(member, upair, np.zeros(upair.shape + (6,)), sx, sn, **ctx)
         # only pairs that growing linked by edge evidence go on to the final fits
         okv, cen, semi, ang = _valid_ellipse(uu, min_axis, max_axis)
+        # (where its arcs leave the gap open, the edge points in no arc near the grown
+        # ellipse count too: a side cut into pieces shorter than min_arc_points)
+        def bridged(k, extra=()):
+            pts_k = ep.xy[np.concatenate(list(extra) + [arcs.index[a] for a in np.flatnonzero(member[k])])]
+            return _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
+                           ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
+
         for k in np.flatnonzero(okv):
-            pts_k = ep.xy[np.concatenate([arcs.index[a] for a in np.flatnonzero(member[k])])]
-            okv[k] = _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
-                             ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
+            okv[k] = bridged(k)
+        retry = np.flatnonzero(~okv & _valid_ellipse(uu, min_axis, max_axis)[0])
+        loose = np.flatnonzero(arc_of < 0)
+        lx = ep.xy[loose]
+        for k in retry if loose.size else ():
+            r = semi[k, 0] + tol + 1.0
+            box = loose[(np.abs(lx[:, 0] - cen[k, 0]) <= r) & (np.abs(lx[:, 1] - cen[k, 1]) <= r)]
+            d, g = _conic_eval(uu[k : k + 1], ep.xy[box])
+            with np.errstate(invalid="ignore"):
+                near = (np.abs(d[0]) <= tol) & (np.abs(np.sum(g[0] * ep.normal[box], -1)) >= cosmin)
+            okv[k] = bridged(k, [box[near]])
         if okv.any():
             _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
     # 3. pairs of free arcs that continue each other across a junction gap
@@ -529,8 +545,7 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                 member[np.arange(adj.shape[0]), adj[:, 0]] = True
                 member[np.arange(adj.shape[0]), adj[:, 1]] = True
                 member, uu = _grow(member, ug, np.zeros(ug.shape + (6,)), sx, sn, **ctx)
-                ctx3 = dict(ctx, max_residual=min(max_residual, ADJ_RESIDUAL))
-                _accept(member, uu, arc_of, claimed, out, **ctx3)
+                _accept(member, uu, arc_of, claimed, out, max_reported=ADJ_RESIDUAL, **ctx)
     out.sort(key=lambda e: -e.support * e.perimeter)
     return out
 
@@ -594,7 +609,7 @@ def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_
 
 
 def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc_ss, min_axis, max_axis,
-            min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma):
+            min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma, max_reported=None):
     """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
     supported first) and mark their edge points in ``claimed`` (both updated in place)."""
     alen = arcs.length
@@ -670,6 +685,8 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     for (_, k, sup, cen, semi, ang), tr in zip(cands, trimmed):
         fk, rk, g = fits[k]
         if claimed[g].mean() > MAX_CLAIMED or any(_similar(cen, semi, e) for e in out):
+            continue
+        if max_reported is not None and (tr[1] if tr is not None else rk) > max_reported:
             continue
         claimed[g] = True
         gr = g
@@ -856,12 +873,13 @@ JOIN_GAP = 5.0
 JOIN_ANGLE = 35.0
 JOIN_MIN = 2
 #: precision guard of the third pass (hypotheses from adjacent arcs, ``_adjacent_arcs``):
-#: its ellipses are reported only when their final fit has an RMS residual of at most
-#: ADJ_RESIDUAL px.  The pass is meant for clean edges cut apart at junction gaps; at
-#: MERGE_FLOOR (the residual below which the merge test cannot tell arcs apart) it takes
-#: no edges of textured surfaces (coffee photograph: 0.45 gave 5 false ellipses, RMS
-#: 0.21-0.39) and keeps the synthetic gain (seeds 200-399: 482 found instead of 484)
-ADJ_RESIDUAL = MERGE_FLOOR
+#: its ellipses are reported only when their reported (trimmed, see ``_trim``) fit has an
+#: RMS residual of at most ADJ_RESIDUAL px; the gathering and merge limits are those of the
+#: other passes.  The pass is meant for clean edges cut apart at junction gaps: on the
+#: synthetic scenes 0-599 its true ellipses have trimmed RMS <= 0.11 px, on the coffee
+#: photograph the texture ellipses it would add have 0.155-0.39 (the untrimmed RMS,
+#: tested before at MERGE_FLOOR, lost large true ellipses at 0.107-0.117)
+ADJ_RESIDUAL = 0.12
 #: growing candidates may also lie within BAND_NSIG standard deviations of the current
 #: conic's curve band (its uncertainty away from its arcs, see ``_agreement``).  Off (0):
 #: on the coffee photograph 2.5 found no more true ellipses and let wrong arcs in early
@@ -880,6 +898,10 @@ SEED_AXIS = 0.5
 #: bridge test and the final fits guard the rest, 0.06-0.3 all kept synthetic precision)
 MAX_PAIRS = 200
 PAIR_GAP = 90.0
+#: arcs of >= min_seed_points whose normal turns >= PAIR_TURNING degrees take part in the
+#: pairs (not only seed-shaped arcs: the two arcs of a pair determine its ellipse, so flat
+#: sides of large ellipses pair up; with 20 or 10, seeds 304 and 315 were missed)
+PAIR_TURNING = 5.0
 PAIR_STD = 0.15
 #: ... and a pair's ellipse is kept only if its edge points cover >= PAIR_BRIDGE of the
 #: smaller angular gap between the two arcs (``_bridge``): the arcs are linked by edge
@@ -948,13 +970,20 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
     sgn = np.sign(np.sum((cen[:, None, :] - x) * nrm, (-1, -2)))  # one side per arc
     nin = (nrm * sgn[:, None, None])[:, 1:-1]  # inner normals at the interior samples
     xt = x[:, 1:-1]
-    # d[i, j, k, m]: signed distance of sample m of arc j inside tangent k of arc i
-    diff = x[None, :, None, :, :] - xt[:, None, :, None, :]
-    d = np.sum(diff * nin[:, None, :, None, :], -1)
-    dist = np.sqrt(np.sum(diff * diff, -1))
-    inside = (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
-    compat = inside & inside.T & (sgn[:, None] == sgn[None, :])
-    ii, jj = np.nonzero(np.triu(compat, 1))
+    # pairs of one polarity, tested in chunks (memory: pairs x tangents x samples)
+    ii, jj = np.nonzero(np.triu(sgn[:, None] == sgn[None, :], 1))
+
+    def inside(i, j):  # every sample of arc j inside every tangent k of arc i (pairs i, j)
+        diff = x[j][:, None, :, :] - xt[i][:, :, None, :]  # (P, k, m, 2)
+        d = np.sum(diff * nin[i][:, :, None, :], -1)
+        dist = np.sqrt(np.sum(diff * diff, -1))
+        return (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
+
+    ok = np.zeros(ii.size, dtype=bool)
+    for lo in range(0, ii.size, 4096):
+        i, j = ii[lo : lo + 4096], jj[lo : lo + 4096]
+        ok[lo : lo + 4096] = inside(i, j) & inside(j, i)
+    ii, jj = ii[ok], jj[ok]
     if ii.size == 0:
         return empty
     a, b = seeds[ii], seeds[jj]
