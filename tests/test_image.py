@@ -202,6 +202,40 @@ def test_large_occluded_ellipses_from_flat_arcs(seed):
     assert s.false_positives == 0 and s.missed == []
 
 
+def test_noise_level_estimate():
+    """The robust estimate recovers the noise of a scene (edges and clutter barely move the
+    median of the pixel differences)."""
+    from geomfit.image.edges import noise_level
+
+    for noise in (0.0, 0.02, 0.1):
+        scene = random_scene(5, noise=noise)
+        assert abs(noise_level(scene.image) - noise) < 0.1 * noise + 1e-3
+
+
+def test_noisy_scenes_noise_adapted_thresholds():
+    """At noise 0.05 (contrast / noise >= 4) the fixed Canny thresholds let noise edges
+    fragment the arcs; raised to 3 / 5 gradient-noise standard deviations (``noise='auto'``,
+    the default) two ellipses come back.  Measured on seeds 0-99 (``random_scene(seed,
+    noise=...)``): at 0.05, 9 of 229 missed with fixed thresholds, 7 with adapted ones (1
+    false in both); at 0.1, 45 missed and 7 false against 38 and 1."""
+    missed = {"auto": 0, None: 0}
+    for seed in (33, 45):
+        scene = random_scene(seed, noise=0.05)
+        for noise in missed:
+            s = score_detections(scene, detect_ellipses(scene.image, noise=noise))
+            assert s.false_positives == 0
+            missed[noise] += len(s.missed)
+    assert missed["auto"] == 0 and missed[None] == 2, missed
+
+
+def test_bad_noise_parameter():
+    img = random_scene(5).image
+    for bad in ("loud", -0.1, float("nan")):
+        with pytest.raises(ValueError, match="noise"):
+            detect_ellipses(img, noise=bad)
+    assert detect_ellipses(np.full((40, 40), 0.5)) == []
+
+
 # --------------------------------------------------------------------------- input handling
 def test_gray_color_alpha_and_dtypes_agree():
     scene = random_scene(1003, n_ellipses=(2, 2), n_clutter=(1, 1), n_occluders=(0, 0), noise=0.0)
@@ -501,6 +535,23 @@ def test_cli_detect_bad_file(parser, tmp_path):
     for argv in (["detect", str(bad)], ["detect", str(tmp_path / "nope.jpg")],
                  ["epipolar", str(bad), str(bad)]):
         args = parser.parse_args(argv)
+        with pytest.raises(CliError):
+            args.func(args)
+
+
+def test_cli_detect_noise_option(parser, tmp_path, capsys):
+    from geomfit.cli._io import CliError
+
+    skio = pytest.importorskip("skimage.io")
+    scene = random_scene(1006, n_ellipses=(2, 2))
+    path = tmp_path / "scene.png"
+    skio.imsave(path, (np.clip(scene.image, 0, 1) * 255).astype(np.uint8), check_contrast=False)
+    for value in ("auto", "none", "0.05"):
+        args = parser.parse_args(["detect", str(path), "--json", "--noise", value])
+        assert args.func(args) == 0
+        assert json.loads(capsys.readouterr().out)["n_ellipses"] == 2
+    for value in ("-1", "loud", "nan"):
+        args = parser.parse_args(["detect", str(path), "--noise", value])
         with pytest.raises(CliError):
             args.func(args)
 

@@ -34,6 +34,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--points", action="store_true", help="include the edge points in the JSON")
     p.add_argument("--sigma", type=float, default=None, help="edge smoothing in pixels (default 1.5)")
+    p.add_argument("--noise", default=None,
+                   help="image noise std in gray levels [0, 1], 'auto' (default: estimated; "
+                   "raises the edge thresholds on noisy images) or 'none' (fixed thresholds)")
     p.add_argument("--min-support", type=float, default=None,
                    help="smallest covered fraction of the perimeter (default 0.2)")
     p.add_argument("--max-ellipses", type=int, default=None, help="report at most this many")
@@ -81,6 +84,17 @@ def _detect_and_report(img, name: str, args) -> int:
         if not args.sigma > 0:
             raise CliError("--sigma must be positive")
         kw["sigma"] = args.sigma
+    if getattr(args, "noise", None) is not None:
+        text = str(args.noise).strip().lower()
+        if text in ("auto", "none"):
+            kw["noise"] = None if text == "none" else "auto"
+        else:
+            try:
+                kw["noise"] = float(text)
+            except ValueError:
+                raise CliError(f"--noise must be a number, 'auto' or 'none', got {args.noise!r}") from None
+            if not 0 <= kw["noise"] < float("inf"):
+                raise CliError("--noise must be a non-negative number")
     if getattr(args, "min_support", None) is not None:
         if not 0 <= args.min_support <= 1:
             raise CliError("--min-support must be in [0, 1]")
@@ -209,6 +223,6 @@ def run_demo(args) -> int:
     # to the synthetic demo: the photograph runs with the detector's defaults
     det_args = argparse.Namespace(
         out=getattr(args, "out", None) or DEMO_OUT, json=bool(getattr(args, "json", False)),
-        points=False, sigma=None, min_support=None, max_ellipses=None, method=None,
+        points=False, sigma=None, noise=None, min_support=None, max_ellipses=None, method=None,
     )
     return _detect_and_report(img, "skimage.data.coffee()", det_args)

@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-__all__ = ["EdgePoints", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
+__all__ = ["EdgePoints", "noise_level", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,32 @@ def gradient(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     return gx, gy
 
 
+#: with ``noise`` known or estimated, the hysteresis thresholds of :func:`edge_points` are
+#: at least NOISE_LOW / NOISE_HIGH standard deviations of one component of the smoothed
+#: gradient of that noise (a noise-only pixel exceeds them with probability exp(-k^2 / 2):
+#: 1% and 4e-6).  Photographs (scikit-image's coffee, astronaut, coins, camera: noise
+#: estimates 0.008-0.012) stay at the fixed defaults; the thresholds rise above them from a
+#: noise of about 0.045 (sigma 1.5)
+NOISE_LOW = 3.0
+NOISE_HIGH = 5.0
+
+
+def noise_level(gray: np.ndarray) -> float:
+    """Robust estimate of the standard deviation of white noise in an image: 1.4826 times
+    the median absolute deviation of the differences of neighbouring pixels (rows and
+    columns), over sqrt 2.  Edges and texture occupy few pixels and barely move the median;
+    on textured photographs it is an upper bound."""
+    g = np.asarray(gray, dtype=float)
+    d = np.concatenate([np.diff(g, axis=0).ravel(), np.diff(g, axis=1).ravel()])
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
 def edge_points(
-    gray: np.ndarray, sigma: float = 1.5, low: float = 0.01, high: float = 0.02, border: int = 2
+    gray: np.ndarray, sigma: float = 1.5, low: float = 0.01, high: float = 0.02, border: int = 2,
+    noise: float | str | None = None,
 ) -> EdgePoints:
     """Canny edges with sub-pixel positions.
 
@@ -75,9 +99,26 @@ def edge_points(
     border : int
         Pixels this close to the image border are not edges (the smoothing is unreliable
         there).
+    noise : float, "auto" or None
+        Standard deviation of the image noise (gray levels), or ``"auto"`` to estimate it
+        (:func:`noise_level`).  The thresholds become at least ``NOISE_LOW`` and
+        ``NOISE_HIGH`` times the standard deviation ``noise / (sqrt(8 pi) sigma^2)`` of a
+        gradient component of that noise, so that noisy images do not drown in noise
+        edges.  None: ``low`` and ``high`` as given.
     """
     g = np.asarray(gray, dtype=float)
     h, w = g.shape
+    if noise is not None:
+        if isinstance(noise, str):
+            if noise != "auto":
+                raise ValueError(f"noise must be a non-negative number, 'auto' or None, got {noise!r}")
+            nz = noise_level(g)
+        else:
+            nz = float(noise)
+            if not (np.isfinite(nz) and nz >= 0):
+                raise ValueError(f"noise must be a non-negative number, 'auto' or None, got {noise!r}")
+        gstd = nz / (np.sqrt(8.0 * np.pi) * sigma * sigma)
+        low, high = max(low, NOISE_LOW * gstd), max(high, NOISE_HIGH * gstd)
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w))
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty

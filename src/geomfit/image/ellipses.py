@@ -35,6 +35,7 @@ DEFAULTS: dict[str, Any] = {
     "sigma": 1.5,
     "low": 0.008,
     "high": 0.02,
+    "noise": "auto",
     "min_axis": 6.0,
     "max_axis": None,
     "min_support": 0.2,
@@ -265,6 +266,7 @@ def detect_ellipses(
     sigma: float = DEFAULTS["sigma"],
     low: float = DEFAULTS["low"],
     high: float = DEFAULTS["high"],
+    noise: float | str | None = DEFAULTS["noise"],
     min_axis: float = DEFAULTS["min_axis"],
     max_axis: float | None = DEFAULTS["max_axis"],
     min_support: float = DEFAULTS["min_support"],
@@ -295,6 +297,13 @@ def detect_ellipses(
         Canny hysteresis thresholds on the gradient magnitude, gray levels per pixel
         (images in [0, 1]; a step of contrast ``h`` has peak gradient ``h / (2.5 sigma)``:
         the defaults find steps of contrast >= ~0.075 and follow them down to ~0.03).
+    noise : float, "auto" or None, default "auto"
+        Standard deviation of the image noise (gray levels in [0, 1]); "auto" estimates it
+        (:func:`geomfit.image.edges.noise_level`).  The hysteresis thresholds are raised to
+        at least 3 and 5 standard deviations of the gradient noise (``NOISE_LOW``,
+        ``NOISE_HIGH`` in :mod:`geomfit.image.edges`): no change for photographs and
+        images with noise below ~0.045, fewer noise edges above.  None: ``low`` and
+        ``high`` as given.
     min_axis, max_axis : float
         Accepted semi-minor (lower bound) and semi-major (upper bound, default: twice
         the image diagonal) axes in pixels.
@@ -359,7 +368,7 @@ def detect_ellipses(
     if max_axis is None:
         max_axis = 2.0 * float(np.hypot(h, w))
     cosmin = float(np.cos(np.deg2rad(max_normal_angle)))
-    ep = edge_points(gray, sigma=sigma, low=low, high=high)
+    ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise)
     # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
     # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
     join = JOIN_GAP > 0
