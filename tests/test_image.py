@@ -236,6 +236,30 @@ def test_bad_noise_parameter():
     assert detect_ellipses(np.full((40, 40), 0.5)) == []
 
 
+def test_fragments_of_one_ellipse_are_merged(monkeypatch):
+    """Scene 99 at noise 0.05: the two sides of a 17.9 x 9.8 ellipse are grown separately
+    and come out as two partial detections 3 px off; ``_merge_fragments`` fits their union
+    (it passes the merge test) and reports one ellipse within 0.1 px."""
+    import geomfit.image.ellipses as E
+
+    scene = random_scene(99, noise=0.05)
+    truth = scene.ellipses[1]
+
+    def on_truth():
+        found = detect_ellipses(scene.image)
+        s = score_detections(scene, found)
+        near = [d for d in found if np.hypot(*(d.center - truth.center)) < 0.5 * truth.semi_axes[0]]
+        return s, near
+
+    s, near = on_truth()
+    assert s.false_positives == 0 and s.missed == [] and len(near) == 1
+    assert np.hypot(*(near[0].center - truth.center)) < 0.1
+    assert np.abs(near[0].semi_axes - truth.semi_axes).max() < 0.2
+    monkeypatch.setattr(E, "MERGE_FRAGMENTS", False)
+    _, near = on_truth()
+    assert len(near) == 2
+
+
 # --------------------------------------------------------------------------- input handling
 def test_gray_color_alpha_and_dtypes_agree():
     scene = random_scene(1003, n_ellipses=(2, 2), n_clutter=(1, 1), n_occluders=(0, 0), noise=0.0)

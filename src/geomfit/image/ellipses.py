@@ -351,9 +351,12 @@ def detect_ellipses(
     smaller gap between the two arcs), and last from pairs of free arcs that follow each
     other along one edge across a junction gap (``_adjacent_arcs``: flat sides of large
     ellipses, cut into arcs that each turn too little to seed), accepted only when their
-    ellipse fits within ``ADJ_RESIDUAL``.  The module constants ``MERGE_RATIO``,
-    ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_STD``, ``PAIR_BRIDGE``, ``JOIN_GAP``,
-    ``ADJ_RESIDUAL`` ... document the switches.
+    ellipse fits within ``ADJ_RESIDUAL``.  Last, two detections whose centres lie inside
+    each other's ellipse and whose union passes the merge test are merged into one
+    (``_merge_fragments``: the two sides of one ellipse grown apart).  The module
+    constants ``MERGE_RATIO``, ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_TURNING``, ``PAIR_STD``,
+    ``PAIR_BRIDGE``, ``JOIN_GAP``, ``ADJ_RESIDUAL``, ``INTERFERENCE_SIGMAS``,
+    ``MERGE_FRAGMENTS`` ... document the switches.
 
     Examples
     --------
@@ -555,6 +558,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                 member[np.arange(adj.shape[0]), adj[:, 1]] = True
                 member, uu = _grow(member, ug, np.zeros(ug.shape + (6,)), sx, sn, **ctx)
                 _accept(member, uu, arc_of, claimed, out, max_reported=ADJ_RESIDUAL, **ctx)
+    out = _merge_fragments(out, ep, method=method, sigma=edge_sigma, min_axis=min_axis, max_axis=max_axis,
+                           max_residual=max_residual, min_axis_ratio=min_axis_ratio)
     out.sort(key=lambda e: -e.support * e.perimeter)
     return out
 
@@ -821,6 +826,76 @@ def _correlation_length(sigma: float) -> float:
     return max(1.0, 2.0 * np.sqrt(np.pi) * float(sigma))
 
 
+class _XY:
+    """Stand-in for :class:`EdgePoints` where only ``xy`` is used."""
+
+    def __init__(self, xy):
+        self.xy = xy
+
+
+def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual, min_axis_ratio):
+    """Merge detections that are pieces of one ellipse.
+
+    Each pass claims its arcs, so an ellipse whose two sides were grown separately (a small
+    elongated ellipse cut at its tips, a side interrupted by an occluder) can come out as
+    two partial detections, each poorly determined and off by pixels.  Two detections whose
+    centres lie inside each other's ellipse are merged when their union passes the merge
+    test of the growing (RMS at most ``MERGE_RATIO`` times the pooled RMS of the two, plus
+    ``MERGE_FLOOR`` in quadrature, and at most ``max_residual``) and the union fit is a
+    valid ellipse; the best-fitting merge first, repeated until none passes.
+    """
+    out = list(out)
+    if len(out) < 2 or MERGE_FRAGMENTS is False:
+        return out
+    while len(out) >= 2:
+        cand = []
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                ei, ej = out[i], out[j]
+                ci, cj = ei.center[None], ej.center[None]
+                if not (_inside(ei.u, cj) and _inside(ej.u, ci)):
+                    continue
+                cand.append((i, j))
+        if not cand:
+            return out
+        groups, xy, start = [], [], 0
+        for i, j in cand:
+            pts = np.unique(np.concatenate([out[i].points, out[j].points]), axis=0)
+            groups.append(np.arange(start, start + len(pts)))
+            xy.append(pts)
+            start += len(pts)
+        fit, resid = _final_fit(groups, _XY(np.concatenate(xy)), method, sigma)
+        okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
+        best = None
+        for k, (i, j) in enumerate(cand):
+            ni, nj = len(out[i].points), len(out[j].points)
+            pooled = np.sqrt((ni * out[i].residual**2 + nj * out[j].residual**2) / (ni + nj))
+            limit = min(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
+            if not (okv[k] and bool(fit.ok[k]) and resid[k] <= limit and semi[k, 1] >= min_axis_ratio * semi[k, 0]):
+                continue
+            if best is None or resid[k] / limit < best[0]:
+                best = (resid[k] / limit, k, i, j)
+        if best is None:
+            return out
+        _, k, i, j = best
+        pts = xy[k]
+        fk = fit[k]
+        merged = DetectedEllipse(
+            center=cen[k].copy(), semi_axes=semi[k].copy(), angle=float(ang[k]),
+            std=np.asarray(fk.ellipse_std) * np.sqrt(_correlation_length(sigma)),
+            u=np.asarray(fk.u).copy(), points=pts,
+            support=_support(cen[k], semi[k], float(ang[k]), pts), residual=float(resid[k]), fit=fk,
+        )
+        out = [e for m, e in enumerate(out) if m not in (i, j)] + [merged]
+    return out
+
+
+def _inside(u: np.ndarray, p: np.ndarray) -> bool:
+    """Whether the point ``p`` (1, 2) is inside the ellipse ``u`` (the conic polynomial has
+    the sign of ``-(a + c)`` there)."""
+    return bool(_conic_eval(u[None], p)[0][0, 0] * (u[0] + u[2]) < 0)
+
+
 def _similar(cen, semi, e: DetectedEllipse, rel: float = 0.06) -> bool:
     """Same ellipse up to ``rel`` of its size (centre and both semi-axes)."""
     scale = float(e.semi_axes[1])
@@ -869,6 +944,8 @@ def _final_fit(groups, ep, method, sigma):
 #: compares residuals the same way)
 MERGE_RATIO = 2.0
 MERGE_FLOOR = 0.1
+#: detections that are pieces of one ellipse are merged at the end (``_merge_fragments``)
+MERGE_FRAGMENTS = True
 #: an ellipse is not reported when more than this fraction of its edge points belong to
 #: ellipses already reported (better supported ones first)
 MAX_CLAIMED = 0.5
