@@ -260,6 +260,45 @@ def test_fragments_of_one_ellipse_are_merged(monkeypatch):
     assert len(near) == 2
 
 
+@pytest.mark.parametrize("width", [1.0, 2.0, 3.0])
+def test_thin_line_ellipses_are_reported_on_their_centre_line(width, monkeypatch):
+    """An ellipse drawn as a line 1-3 px wide: its two edges (pushed ~3.5-4 px apart by
+    the smoothing) are reported as one ellipse on the line's centre line (``stroke`` > 0),
+    within 0.1 px; without ``_merge_strokes`` they are two ellipses each ~1.8 px off."""
+    import geomfit.image.ellipses as E
+
+    rng = np.random.default_rng(int(width))
+    for _ in range(2):
+        a = rng.uniform(25, 70)
+        b = a * rng.uniform(0.45, 0.9)
+        c = (160 + rng.uniform(-10, 10), 120 + rng.uniform(-10, 10))
+        th = rng.uniform(-1.5, 1.5)
+        sh = [Shape("ellipse", 0.9, center=c, semi_axes=(a + width / 2, b + width / 2), angle=th),
+              Shape("ellipse", 0.3, center=c, semi_axes=(a - width / 2, b - width / 2), angle=th)]
+        img = render((240, 320), sh, background=0.3) + 0.02 * rng.standard_normal((240, 320))
+        (d,) = detect_ellipses(img)
+        assert d.stroke > 0 and d.polarity == -1  # a bright line
+        assert np.hypot(*(d.center - c)) < 0.1
+        assert np.abs(d.semi_axes - (a, b)).max() < 0.1
+        assert 2 <= d.to_dict()["stroke"] <= 4.5 * 1.5
+    monkeypatch.setattr(E, "STROKE_SIGMAS", 0.0)
+    two = detect_ellipses(img)
+    assert all(e.stroke == 0 and np.abs(e.semi_axes - (a, b)).min() > 1.0 for e in two)
+
+
+def test_thick_rings_keep_both_edges():
+    """A ring 10 px wide is a region with two boundaries, not a line: both are reported,
+    each on its own edge, with opposite polarities."""
+    c, a, b, th = (158.3, 121.7), 50.0, 31.0, 0.4
+    sh = [Shape("ellipse", 0.9, center=c, semi_axes=(a + 5, b + 5), angle=th),
+          Shape("ellipse", 0.3, center=c, semi_axes=(a - 5, b - 5), angle=th)]
+    img = render((240, 320), sh, background=0.3)
+    found = sorted(detect_ellipses(img), key=lambda e: -e.semi_axes[0])
+    assert len(found) == 2 and all(e.stroke == 0 for e in found)
+    assert np.abs(found[0].semi_axes - (a + 5, b + 5)).max() < 0.1 and found[0].polarity == -1
+    assert np.abs(found[1].semi_axes - (a - 5, b - 5)).max() < 0.1 and found[1].polarity == 1
+
+
 # --------------------------------------------------------------------------- input handling
 def test_gray_color_alpha_and_dtypes_agree():
     scene = random_scene(1003, n_ellipses=(2, 2), n_clutter=(1, 1), n_occluders=(0, 0), noise=0.0)

@@ -75,6 +75,15 @@ class DetectedEllipse:
         another edge (see ``INTERFERENCE_SIGMAS``).
     residual : float
         RMS Sampson distance of the points to the ellipse (pixels).
+    stroke : float
+        0 for the boundary of a region (a step edge).  For an ellipse drawn as a thin line
+        (see ``STROKE_SIGMAS``): the separation (px) of the line's two edges, whose points
+        (both in ``points``) were moved half of it towards each other for the fit, so that
+        the reported ellipse is the line's centre line.
+    polarity : int
+        +1 where the image is brighter just outside the ellipse than just inside (a dark
+        region), -1 for a bright region (majority of the edge points; 0 unknown).  For a
+        stroke, that of its outer edge: -1 a bright line, +1 a dark line.
     fit : ConicFit
         The final fit (``fit.cov``, ``fit.center_region()``, ``fit.curve_band()`` ...), on
         the curvature-corrected points and treating them as independent (its error bars
@@ -90,6 +99,8 @@ class DetectedEllipse:
     support: float
     residual: float
     fit: Any = field(repr=False, default=None)
+    stroke: float = 0.0
+    polarity: int = 0
 
     @property
     def perimeter(self) -> float:
@@ -107,6 +118,8 @@ class DetectedEllipse:
             },
             "support": float(self.support),
             "residual": float(self.residual),
+            "stroke": float(self.stroke),
+            "polarity": int(self.polarity),
             "n_points": int(self.points.shape[0]),
             "conic": [float(v) for v in self.u],
         }
@@ -492,7 +505,7 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     ctx = dict(ep=ep, arcs=arcs, arc_n=arc_n, arc_ss=arc_n * arc_rms**2, min_axis=min_axis,
                max_axis=max_axis, min_support=min_support, max_residual=max_residual,
                tol=tol, cosmin=cosmin, min_axis_ratio=min_axis_ratio, method=method,
-               edge_sigma=edge_sigma)
+               edge_sigma=edge_sigma, provisional=set())
     sx, sn = _arc_samples(arcs, ep)
     arc_of = np.full(len(ep), -1)
     for i, g in enumerate(arcs.index):
@@ -559,7 +572,10 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                 member, uu = _grow(member, ug, np.zeros(ug.shape + (6,)), sx, sn, **ctx)
                 _accept(member, uu, arc_of, claimed, out, max_reported=ADJ_RESIDUAL, **ctx)
     out = _merge_fragments(out, ep, method=method, sigma=edge_sigma, min_axis=min_axis, max_axis=max_axis,
-                           max_residual=max_residual, min_axis_ratio=min_axis_ratio)
+                           max_residual=max_residual, min_axis_ratio=min_axis_ratio,
+                           skip=ctx["provisional"])
+    out = _merge_strokes(out, ep, method=method, sigma=edge_sigma, min_axis=min_axis, max_axis=max_axis,
+                         provisional=ctx["provisional"])
     out.sort(key=lambda e: -e.support * e.perimeter)
     return out
 
@@ -623,7 +639,8 @@ def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_
 
 
 def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc_ss, min_axis, max_axis,
-            min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma, max_reported=None):
+            min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma, provisional,
+            max_reported=None):
     """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
     supported first) and mark their edge points in ``claimed`` (both updated in place)."""
     alen = arcs.length
@@ -698,7 +715,18 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     trimmed = _trim([fits[k] for _, k, *_ in cands], ep, method, edge_sigma, min_axis, max_axis)
     for (_, k, sup, cen, semi, ang), tr in zip(cands, trimmed):
         fk, rk, g = fits[k]
-        if claimed[g].mean() > MAX_CLAIMED or any(_similar(cen, semi, e) for e in out):
+        pol = _polarity(np.asarray(fk.u), ep.xy[g], ep.normal[g])
+        # a near-copy of a reported ellipse is a duplicate, unless it may be the other side
+        # of a thin line (opposite polarity, concentric, close: kept provisionally, for
+        # _merge_strokes, which drops it if it is not)
+        sim = [e for e in out if _similar(cen, semi, e)]
+        if claimed[g].mean() > MAX_CLAIMED:
+            continue
+        line = bool(sim) and STROKE_SIGMAS > 0 and all(
+            e.polarity == -pol != 0 and np.hypot(*(cen - e.center)) <= 1.0
+            and np.abs(semi - e.semi_axes).max() <= STROKE_SIGMAS * edge_sigma for e in sim
+        )
+        if sim and not line:
             continue
         if max_reported is not None and (tr[1] if tr is not None else rk) > max_reported:
             continue
@@ -712,9 +740,18 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
                 center=cen.copy(), semi_axes=semi.copy(), angle=ang,
                 std=np.asarray(fk.ellipse_std) * np.sqrt(_correlation_length(edge_sigma)),
                 u=np.asarray(fk.u).copy(),
-                points=ep.xy[gr].copy(), support=sup, residual=rk, fit=fk,
+                points=ep.xy[gr].copy(), support=sup, residual=rk, fit=fk, polarity=pol,
             )
         )
+        if line:
+            provisional.add(id(out[-1]))
+
+
+def _polarity(u: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> int:
+    """+1 if the edge points' gradients (``normals``, towards the brighter side) mostly
+    point out of the ellipse ``u``, -1 if mostly in, 0 if undecided."""
+    c = np.sum(normals * _outward(u, pts), -1)
+    return int(np.sign(np.median(c))) if np.isfinite(c).all() and c.size else 0
 
 
 def _interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, tree, radius: float) -> np.ndarray:
@@ -833,7 +870,8 @@ class _XY:
         self.xy = xy
 
 
-def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual, min_axis_ratio):
+def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual, min_axis_ratio,
+                     skip=frozenset()):
     """Merge detections that are pieces of one ellipse.
 
     Each pass claims its arcs, so an ellipse whose two sides were grown separately (a small
@@ -842,7 +880,8 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
     centres lie inside each other's ellipse are merged when their union passes the merge
     test of the growing (RMS at most ``MERGE_RATIO`` times the pooled RMS of the two, plus
     ``MERGE_FLOOR`` in quadrature, and at most ``max_residual``) and the union fit is a
-    valid ellipse; the best-fitting merge first, repeated until none passes.
+    valid ellipse; the best-fitting merge first, repeated until none passes.  Detections
+    whose ids are in ``skip`` are left alone.
     """
     out = list(out)
     if len(out) < 2 or MERGE_FRAGMENTS is False:
@@ -853,6 +892,8 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
             for j in range(i + 1, len(out)):
                 ei, ej = out[i], out[j]
                 ci, cj = ei.center[None], ej.center[None]
+                if id(ei) in skip or id(ej) in skip:  # (polarity may differ: a region's
+                    continue  # contrast can reverse along its boundary)
                 if not (_inside(ei.u, cj) and _inside(ej.u, ci)):
                     continue
                 cand.append((i, j))
@@ -885,9 +926,74 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
             std=np.asarray(fk.ellipse_std) * np.sqrt(_correlation_length(sigma)),
             u=np.asarray(fk.u).copy(), points=pts,
             support=_support(cen[k], semi[k], float(ang[k]), pts), residual=float(resid[k]), fit=fk,
+            polarity=out[i].polarity if out[i].polarity == out[j].polarity else 0,
         )
         out = [e for m, e in enumerate(out) if m not in (i, j)] + [merged]
     return out
+
+
+def _outward(u: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(K, 2) outward unit normals of the ellipse ``u`` at (near) the points ``pts``."""
+    _, nrm = _conic_eval(u[None], pts)
+    return nrm[0] * np.sign(u[0] + u[2])
+
+
+def _merge_strokes(out, ep, *, method, sigma, min_axis, max_axis, provisional=frozenset()):
+    """Report an ellipse drawn as a thin line once, on the line's centre line.
+
+    A line a few pixels wide has two edges of opposite polarity, which the smoothing
+    pushes apart to about ``2 sigma`` even for a 1 px line: it is detected as two
+    concentric ellipses, each 1.5-2 px off the line.  Two detections are the two sides of
+    one line when they are concentric (centres within 1 px), their normal distance is
+    nearly constant (the outer ellipse's distances of the inner's points: median ``gap``
+    at most ``STROKE_SIGMAS * sigma``, spread within 0.5 px) and their polarities are
+    opposite (one brighter inside, the other brighter outside).  The pair is refitted on
+    the points of both moved ``gap / 2`` towards each other along the normals; the
+    result has ``stroke = gap``.  Regions bounded by two edges farther apart (a rim, a
+    thick ring) keep both ellipses.  ``provisional``: ids of detections that were
+    reported only as possible second sides (near-copies of another detection); those that
+    do not pair up are dropped.
+    """
+    if len(out) < 2 or STROKE_SIGMAS <= 0:
+        return [e for e in out if id(e) not in provisional]
+    pol = [e.polarity for e in out]
+    cand = []
+    for i in range(len(out)):
+        for j in range(len(out)):
+            ei, ej = out[i], out[j]
+            if i == j or pol[i] * pol[j] >= 0 or not (ej.semi_axes[1] > ei.semi_axes[1]):
+                continue
+            if np.hypot(*(ei.center - ej.center)) > 1.0:
+                continue
+            d = -_conic_eval(ej.u[None], ei.points)[0][0] * np.sign(ej.u[0] + ej.u[2])  # > 0 inside ej
+            if not np.isfinite(d).all():
+                continue
+            gap = float(np.median(d))
+            if 0 < gap <= STROKE_SIGMAS * sigma and float(np.percentile(np.abs(d - gap), 90)) <= 0.5:
+                cand.append((gap, i, j))
+    cand.sort()
+    used: set[int] = set()
+    merged = []
+    for gap, i, j in cand:
+        if i in used or j in used:
+            continue
+        ei, ej = out[i], out[j]
+        xy = np.concatenate([ei.points + 0.5 * gap * _outward(ei.u, ei.points),
+                             ej.points - 0.5 * gap * _outward(ej.u, ej.points)])
+        fit, resid = _final_fit([np.arange(len(xy))], _XY(xy), method, sigma)
+        okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
+        if not (okv[0] and bool(fit.ok[0])):
+            continue
+        fk = fit[0]
+        pts = np.concatenate([ei.points, ej.points])
+        used |= {i, j}
+        merged.append(DetectedEllipse(
+            center=cen[0].copy(), semi_axes=semi[0].copy(), angle=float(ang[0]),
+            std=np.asarray(fk.ellipse_std) * np.sqrt(_correlation_length(sigma)),
+            u=np.asarray(fk.u).copy(), points=pts, support=max(ei.support, ej.support),
+            residual=float(resid[0]), fit=fk, stroke=gap, polarity=ej.polarity,
+        ))
+    return [e for m, e in enumerate(out) if m not in used and id(e) not in provisional] + merged
 
 
 def _inside(u: np.ndarray, p: np.ndarray) -> bool:
@@ -946,6 +1052,11 @@ MERGE_RATIO = 2.0
 MERGE_FLOOR = 0.1
 #: detections that are pieces of one ellipse are merged at the end (``_merge_fragments``)
 MERGE_FRAGMENTS = True
+#: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
+#: sigmas apart are the two sides of one drawn line and are reported once, on its centre
+#: line (``_merge_strokes``; 0 switches it off).  A 1-3 px line smoothed with sigma 1.5
+#: has its edges 3.4-6.3 px apart
+STROKE_SIGMAS = 4.5
 #: an ellipse is not reported when more than this fraction of its edge points belong to
 #: ellipses already reported (better supported ones first)
 MAX_CLAIMED = 0.5
