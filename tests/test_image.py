@@ -228,6 +228,33 @@ def test_noisy_scenes_noise_adapted_thresholds():
     assert missed["auto"] == 0 and missed[None] == 2, missed
 
 
+def test_noise_limited_arcs_and_residual_limits(monkeypatch):
+    """At noise 0.1 (contrast / noise >= 2) the edge normals carry ~10 degrees of direction
+    noise and the edge points ~0.3 px of localization noise: the fixed reversal limit cut
+    every chain into short pieces and the fixed residual limits rejected the true unions.
+    Where the noise raised the Canny thresholds, ``split_arcs`` smooths the normals and
+    scales its reversal limit, and the merge / residual limits grow with the expected
+    localization noise.  Measured on seeds 0-99 (100-199): missed 38 (45) -> 17 (20) of
+    229 (253), false 1 (0) -> 3 (1)."""
+    import geomfit.image.edges as ED
+    import geomfit.image.ellipses as E
+
+    def missed():
+        n = 0
+        for seed in (3, 7, 12):
+            scene = random_scene(seed, noise=0.1)
+            s = score_detections(scene, detect_ellipses(scene.image))
+            assert s.false_positives == 0
+            n += len(s.missed)
+        return n
+
+    assert missed() == 0
+    monkeypatch.setattr(ED, "REVERSAL_NSIG", 0.0)
+    for name in ("LOC_POOL", "LOC_RESIDUAL", "LOC_ADJ"):
+        monkeypatch.setattr(E, name, 0.0)
+    assert missed() >= 3
+
+
 def test_bad_noise_parameter():
     img = random_scene(5).image
     for bad in ("loud", -0.1, float("nan")):

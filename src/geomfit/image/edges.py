@@ -39,6 +39,11 @@ class EdgePoints:
     strength : (M,) gradient magnitude (gray levels per pixel, after smoothing)
     rc : (M, 2) int pixel ``(row, col)``
     shape : image shape ``(H, W)``
+    grad_noise : float
+        Standard deviation of one component of the smoothed gradient of the image noise
+        where that noise raised the hysteresis thresholds (a noise-limited image), else 0.
+    sigma : float
+        Smoothing of the edge detector (pixels).
     """
 
     xy: np.ndarray
@@ -46,6 +51,10 @@ class EdgePoints:
     strength: np.ndarray
     rc: np.ndarray
     shape: tuple[int, int]
+    # (grad_noise = 0: the noise-adaptive rules downstream, arc splitting and residual
+    # limits, are exactly inactive at low noise)
+    grad_noise: float = 0.0
+    sigma: float = 0.0
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
@@ -108,6 +117,7 @@ def edge_points(
     """
     g = np.asarray(gray, dtype=float)
     h, w = g.shape
+    gstd = 0.0
     if noise is not None:
         if isinstance(noise, str):
             if noise != "auto":
@@ -118,8 +128,10 @@ def edge_points(
             if not (np.isfinite(nz) and nz >= 0):
                 raise ValueError(f"noise must be a non-negative number, 'auto' or None, got {noise!r}")
         gstd = nz / (np.sqrt(8.0 * np.pi) * sigma * sigma)
+        if NOISE_HIGH * gstd <= high:
+            gstd = 0.0  # not noise-limited
         low, high = max(low, NOISE_LOW * gstd), max(high, NOISE_HIGH * gstd)
-    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w))
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w), gstd, sigma)
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty
     gx, gy = gradient(g, sigma)
@@ -154,7 +166,8 @@ def edge_points(
     delta = np.clip(delta, -0.5, 0.5)
     xy = np.stack([c + delta * nx, r + delta * ny], -1)
     return EdgePoints(
-        xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w)
+        xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
+        grad_noise=float(gstd), sigma=float(sigma),
     )
 
 
@@ -391,6 +404,18 @@ def join_chains(
     return out
 
 
+#: noise-limited images (``EdgePoints.grad_noise`` > 0): the normal direction of an edge
+#: point has noise ``grad_noise / |grad|`` radians (~10 deg for contrast 0.2 at noise 0.1,
+#: sigma 1.5), so reversals of more than ``max_reversal`` (12 deg) cut every chain into
+#: short pieces.  Where REVERSAL_NSIG times a chain's direction noise (median gradient)
+#: exceeds ``max_reversal``, :func:`split_arcs` smooths the chain's normal angles along it
+#: (Gaussian, PHI_SMOOTH points) for the corner / reversal tests and the turning, and the
+#: reversal limit becomes REVERSAL_NSIG * PHI_FACTOR times the direction noise (0: off)
+REVERSAL_NSIG = 3.0
+PHI_SMOOTH = 2.0
+PHI_FACTOR = 0.7
+
+
 @dataclass(frozen=True)
 class Arcs:
     """Smooth convex arcs: ``index`` list of edge-point index arrays (ordered), and per arc
@@ -402,11 +427,12 @@ class Arcs:
 
 
 def _split_one(phi: np.ndarray, s: np.ndarray, min_radius: float, max_reversal: float,
-               window: int, min_points: int) -> list[tuple[int, int]]:
+               window: int, min_points: int, reversal: float | None = None) -> list[tuple[int, int]]:
     """Cut one ordered chain (normal angle ``phi`` unwrapped, arclength ``s``) into
-    ``[start, stop)`` pieces."""
+    ``[start, stop)`` pieces (``reversal``: the reversal limit, default ``max_reversal``)."""
     n = phi.size
     pieces = []
+    rev = max_reversal if reversal is None else reversal
     # corners: turning over +-window steps faster than 1/min_radius
     if n > 2 * window:
         k = window
@@ -426,7 +452,7 @@ def _split_one(phi: np.ndarray, s: np.ndarray, min_radius: float, max_reversal: 
         sgn = 1.0 if p[-1] >= p[0] else -1.0
         q = sgn * (p - p[0])
         run = np.maximum.accumulate(q)
-        bad = np.flatnonzero(run - q > max_reversal)
+        bad = np.flatnonzero(run - q > rev)
         # turning one way too long (more than a full turn) also ends an arc
         over = np.flatnonzero(q - q.min() > 2 * np.pi + 0.3)
         if bad.size == 0 and over.size == 0:
@@ -465,7 +491,9 @@ def split_arcs(
         ``2 window`` steps.
     max_reversal : float
         Inflections / reversals: the normal turns back by more than this (radians) from
-        its running extreme.
+        its running extreme.  On noise-limited edges (``ep.grad_noise`` > 0) it is raised
+        with the direction noise of each chain, whose normals are smoothed first (see
+        ``REVERSAL_NSIG``).
     min_points : int
         Shorter arcs are dropped.
     """
@@ -477,7 +505,16 @@ def split_arcs(
         phi = np.unwrap(np.arctan2(nrm[:, 1], nrm[:, 0]))
         p = ep.xy[ch]
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=-1))])
-        for a, b in _split_one(phi, s, min_radius, max_reversal, window, min_points):
+        rev = None
+        if ep.grad_noise > 0 and REVERSAL_NSIG > 0:
+            # noise-limited image: direction noise of this chain's normals (radians,
+            # gradient-noise std over the median gradient magnitude)
+            sphi = ep.grad_noise / max(float(np.median(ep.strength[ch])), 1e-12)
+            if REVERSAL_NSIG * sphi > max_reversal:
+                if PHI_SMOOTH > 0:
+                    phi = ndimage.gaussian_filter1d(phi, PHI_SMOOTH, mode="nearest")
+                rev = max(max_reversal, REVERSAL_NSIG * PHI_FACTOR * sphi)
+        for a, b in _split_one(phi, s, min_radius, max_reversal, window, min_points, rev):
             out.append(ch[a:b])
             turn.append(abs(phi[b - 1] - phi[a]))
             length.append(s[b - 1] - s[a])

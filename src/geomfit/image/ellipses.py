@@ -315,8 +315,12 @@ def detect_ellipses(
         (:func:`geomfit.image.edges.noise_level`).  The hysteresis thresholds are raised to
         at least 3 and 5 standard deviations of the gradient noise (``NOISE_LOW``,
         ``NOISE_HIGH`` in :mod:`geomfit.image.edges`): no change for photographs and
-        images with noise below ~0.045, fewer noise edges above.  None: ``low`` and
-        ``high`` as given.
+        images with noise below ~0.045, fewer noise edges above.  Where the noise raised
+        them (noise-limited images), arc splitting tolerates the direction noise of the
+        edge normals (``REVERSAL_NSIG`` in :mod:`geomfit.image.edges`) and the residual
+        limits grow with the expected localization noise of the edge points
+        (``LOC_POOL``, ``LOC_RESIDUAL``, ``LOC_ADJ``); below, nothing changes.  None:
+        ``low`` and ``high`` as given.
     min_axis, max_axis : float
         Accepted semi-minor (lower bound) and semi-major (upper bound, default: twice
         the image diagonal) axes in pixels.
@@ -662,8 +666,8 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     #    gathered points are not consistent with its own arcs (the merge test) falls
     #    back to the points of its arcs
     pooled = np.sqrt((member @ arc_ss) / (member @ arc_n))
-    limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
     mgroups = [np.concatenate([arcs.index[a] for a in np.flatnonzero(m)]) for m in member]
+    limit = _merge_limit(pooled, _loc_noise(mgroups, ep), max_residual)
     groups = _gather(u, ep, np.full(u.shape[0], float(tol)), cosmin, arc_of, arc_n)
     groups = [g if g.size >= 6 else mg for g, mg in zip(groups, mgroups)]
     pts, wts = _padded(groups, ep.xy)
@@ -702,7 +706,9 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     cands = []
     for k, (fk, rk, gk) in enumerate(fits):
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
-        if not (okv[0] and bool(fk.ok)) or rk > max_residual or semi[0, 1] < min_axis_ratio * semi[0, 0]:
+        if not (okv[0] and bool(fk.ok)) or rk > _max_residual(_loc_noise([gk], ep)[0], max_residual) or (
+            semi[0, 1] < min_axis_ratio * semi[0, 0]
+        ):
             continue
         sup = _support(cen[0], semi[0], ang[0], ep.xy[gk])
         if sup < min_support:
@@ -728,7 +734,9 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         )
         if sim and not line:
             continue
-        if max_reported is not None and (tr[1] if tr is not None else rk) > max_reported:
+        if max_reported is not None and (tr[1] if tr is not None else rk) > max(
+            max_reported, LOC_ADJ * _loc_noise([tr[2] if tr is not None else g], ep)[0]
+        ):
             continue
         claimed[g] = True
         gr = g
@@ -1050,6 +1058,16 @@ def _final_fit(groups, ep, method, sigma):
 #: compares residuals the same way)
 MERGE_RATIO = 2.0
 MERGE_FLOOR = 0.1
+#: noise-limited images (the image noise raised the Canny thresholds, see
+#: :attr:`geomfit.image.edges.EdgePoints.grad_noise`; inactive otherwise): the expected
+#: localization noise ``loc`` of a group of edge points (:func:`_loc_noise`, LOC_FACTOR =
+#: sqrt(3/2)) bounds the pooled RMS of the merge test from below (LOC_POOL times it), and
+#: raises the residual limit to LOC_RESIDUAL times it and the third pass' ADJ_RESIDUAL to
+#: LOC_ADJ times it
+LOC_FACTOR = 1.2247
+LOC_POOL = 1.0
+LOC_RESIDUAL = 2.0
+LOC_ADJ = 1.5
 #: detections that are pieces of one ellipse are merged at the end (``_merge_fragments``)
 MERGE_FRAGMENTS = True
 #: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
@@ -1200,7 +1218,7 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
     rms = _rms(np.where(np.isfinite(res), res, 0.0), wts)
     with np.errstate(invalid="ignore"):
         within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
-    limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
+    limit = _merge_limit(pooled, _loc_noise(groups, ep), max_residual)
     oke, ce, se, ae = _valid_ellipse(up, min_axis, max_axis)
     okp = oke & fit.ok & (rms <= limit) & (within >= 0.9)
     # the two arcs must lie apart on the ellipse (neighbouring arcs are grown anyway)
@@ -1234,9 +1252,38 @@ def _line_rms(pts: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[:, 0], 0.0, None))
 
 
+def _loc_noise(groups, ep) -> np.ndarray:
+    """(G,) expected RMS localization error (pixels) of the edge points of each index group
+    due to the image noise: ``LOC_FACTOR sigma g_n / |grad|`` per point (``g_n`` the
+    gradient-noise std ``ep.grad_noise``; for a smoothed step edge the position error is
+    ``sqrt(3/8) noise / contrast`` = ``sqrt(3/2) sigma g_n / |grad|``).  Zeros where
+    ``ep.grad_noise`` is 0 (not noise-limited)."""
+    gn = float(getattr(ep, "grad_noise", 0.0))
+    if gn <= 0 or not len(groups):
+        return np.zeros(len(groups))
+    inv2 = 1.0 / np.maximum(ep.strength, 1e-12) ** 2
+    return np.array([LOC_FACTOR * ep.sigma * gn * np.sqrt(inv2[g].mean()) if g.size else 0.0 for g in groups])
+
+
+def _merge_limit(pooled, loc, max_residual):
+    """Merge-test limit: ``MERGE_RATIO`` times the pooled RMS of the arcs (at least
+    ``LOC_POOL`` times the expected localization noise ``loc``, see :func:`_loc_noise`:
+    short arcs fitted alone absorb most of the correlated noise), ``MERGE_FLOOR`` in
+    quadrature, capped at the residual limit :func:`_max_residual`."""
+    pooled = np.maximum(pooled, LOC_POOL * loc)
+    return np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), _max_residual(loc, max_residual))
+
+
+def _max_residual(loc, max_residual):
+    """The residual limit: ``max_residual``, at least ``LOC_RESIDUAL`` times the expected
+    localization noise."""
+    return np.maximum(max_residual, LOC_RESIDUAL * np.asarray(loc))
+
+
 def _check_groups(groups, pooled, ep, tol, max_residual, min_axis, max_axis, want_ratio=False):
     """Fit each index group; ok where the fit is a valid conic with RMS <= max_residual
     and consistent with the ``pooled`` RMS of its arcs, >= 90% of the points within tol."""
+    loc = _loc_noise(groups, ep)
     pts, wts = _padded(groups, ep.xy, max_points=300)
     fit = _fit_batch(pts, wts, "hyper_ls")
     u = fit.u
@@ -1245,7 +1292,7 @@ def _check_groups(groups, pooled, ep, tol, max_residual, min_axis, max_axis, wan
     rms = _rms(np.where(np.isfinite(res), res, 0.0), wts)
     with np.errstate(invalid="ignore"):
         within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
-    limit = np.minimum(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
+    limit = _merge_limit(pooled, loc, max_residual)
     okv &= (rms <= limit) & (within >= 0.9)
     if want_ratio:
         return okv, u, rms / limit
