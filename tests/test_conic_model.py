@@ -383,12 +383,21 @@ def _sk_estimate(model_cls, pts):
     return np.array([xc, yc]), np.array([a, b]), float(th)
 
 
+# scikit-image 0.26 divides by (a - c) of its own conic, 0 for an ellipse at 45 or 135
+# degrees (warning), and then returns an ellipse turned by 90 degrees (its own residuals
+# are then 21 px on the 3 pi / 4 case): its bug, not a convention of ours to match
+@pytest.mark.filterwarnings("ignore:divide by zero encountered:RuntimeWarning")
 @pytest.mark.parametrize("ell", ELLIPSES, ids=lambda e: f"{e[2]:.2f}")
 def test_skimage_estimate_matches_truth(ell):
     model_cls = _skimage_model()
     center, axes, angle = ell
     pts = ellipse_points(center, axes, angle, 40, (0, 2 * np.pi), endpoint=False)
-    c, s, a = ellipse_from_skimage(*_sk_estimate(model_cls, pts))
+    est = _sk_estimate(model_cls, pts)
+    if hasattr(model_cls, "from_estimate"):
+        own = np.abs(model_cls.from_estimate(pts).residuals(pts)).max()
+        if own > 1e-3:
+            pytest.xfail(f"scikit-image's own fit misses its points by {own:.1f} px (a == c)")
+    c, s, a = ellipse_from_skimage(*est)
     assert np.allclose(c, center, atol=1e-6)
     assert np.allclose(s, axes, rtol=1e-7)
     assert _angle_diff(a, angle) < 1e-6

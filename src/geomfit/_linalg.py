@@ -260,7 +260,8 @@ def _gen_eig_max_exact(nmat: np.ndarray, mmat: np.ndarray) -> tuple[np.ndarray, 
     if np.any(reg):
         wr, vr = w[reg], vec[reg]
         s = vr / np.sqrt(wr)[..., None, :]  # M^{-1/2} in the eigenbasis
-        c = np.swapaxes(s, -1, -2) @ nmat[reg] @ s
+        with np.errstate(invalid="ignore", over="ignore"):  # non-finite N: NaN, flagged below
+            c = np.swapaxes(s, -1, -2) @ nmat[reg] @ s
         cw, cv, cok = safe_eigh(sym(c))
         idx = np.argmax(np.abs(np.where(cok[..., None], cw, 0.0)), axis=-1)
         top = np.take_along_axis(cv, idx[..., None, None], axis=-1)[..., 0]
