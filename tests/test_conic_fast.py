@@ -348,3 +348,33 @@ def test_ragged_groups_by_length(method, monkeypatch):
     assert used
     _compare(one, grouped, method)
     assert grouped.status[4] == Status.DEGENERATE
+
+
+@pytest.mark.parametrize("method", ["ls", "taubin", "hyper_ls"])
+def test_ill_conditioned_arcs_stay_on_the_kernels(method, monkeypatch):
+    """Short noisy arcs (30 and 85 degrees, image-like pixel coordinates) make M so ill
+    conditioned that the kernel's Cholesky / power iteration gives up on most of them;
+    the algebraic methods then solve the same 6 x 6 matrices by eigen-decomposition
+    (no per-point pass on the generic path) and agree with the generic methods."""
+    rng = np.random.default_rng(5)
+    t = rng.uniform(0, 1, (60, 80)) * np.where(np.arange(60) % 2, 0.5, 1.5)[:, None]
+    t = t + rng.uniform(0, 2 * np.pi, (60, 1))
+    x = np.stack([300 + 60 * np.cos(t), 200 + 40 * np.sin(t)], -1)
+    x = x + 0.1 * rng.standard_normal(x.shape)
+    rest = []
+    orig = FIT._run_fast
+
+    def run_fast(*a, **k):
+        r = orig(*a, **k)
+        rest.append(len(r))
+        return r
+
+    monkeypatch.setattr(FIT, "FAST_MIN_PROBLEMS", 1)
+    monkeypatch.setattr(FIT, "_run_fast", run_fast)
+    fast = geomfit.fit_conic(x, method=method, errors="nan", f0=600.0)
+    assert rest == [0]
+    monkeypatch.setattr(FIT, "FAST_MIN_PROBLEMS", 10**9)
+    slow = geomfit.fit_conic(x, method=method, errors="nan", f0=600.0)
+    np.testing.assert_array_equal(fast.status, slow.status)
+    assert np.all(same_up_to_sign(fast.u, slow.u) < 1e-8)
+    np.testing.assert_allclose(fast.residuals, slow.residuals, rtol=1e-6, atol=1e-9)

@@ -352,8 +352,12 @@ def fit(
     return res
 
 
-#: smallest batch that takes the moment-based conic kernels
+#: smallest batch that takes the moment-based conic kernels (FNS; ``ls``, ``taubin`` and
+#: ``hyper_ls`` from FAST_MIN_PROBLEMS // FAST_ALGEBRAIC_DIV problems: their kernel has
+#: less fixed overhead, and above ~8 problems of >= 20 points it is the quicker one,
+#: 2-4x at 300 points: notes/DESIGN-NOTES.md)
 FAST_MIN_PROBLEMS = 96
+FAST_ALGEBRAIC_DIV = 12
 
 
 def _user_vector(model, kmat: np.ndarray, un: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -379,9 +383,10 @@ def _pad_if_ragged(data, weights, cov, d: int):
 
 def _fast_eligible(model, spec, covf, u0a, normalize_data, options, n_problems) -> bool:
     """Whether the moment-based conic kernels (:mod:`.methods._conic_fast`) apply."""
-    if n_problems < FAST_MIN_PROBLEMS:  # per-call overhead: the generic path is quicker
-        return False
     if not isinstance(model, ConicModel) or spec.name not in _conic_fast.FAST_METHODS:
+        return False
+    least = FAST_MIN_PROBLEMS if spec.name == "fns" else max(1, FAST_MIN_PROBLEMS // FAST_ALGEBRAIC_DIV)
+    if n_problems < least:  # per-call overhead: the generic path is quicker
         return False
     if covf is not None or u0a is not None or normalize_data is False:
         return False

@@ -147,10 +147,14 @@ def conic_moments(x: np.ndarray, y: np.ndarray, w: np.ndarray | None, deg: int =
     if nb <= 32:
         # few problems: one small matrix product per problem beats many row sums
         k = np.arange(deg + 1)
-        xp = x[..., None] ** k
-        yp = y[..., None] ** k
-        if w is not None:
-            xp = xp * w[..., None]
+        # powers by repeated products (``x[..., None] ** k`` calls pow(): 20x slower)
+        xp = np.empty((nb, npts, deg + 1))
+        yp = np.empty((nb, npts, deg + 1))
+        xp[..., 0] = 1.0 if w is None else w
+        yp[..., 0] = 1.0
+        for p in range(1, deg + 1):
+            np.multiply(xp[..., p - 1], x, out=xp[..., p])
+            np.multiply(yp[..., p - 1], y, out=yp[..., p])
         full = np.swapaxes(xp, -1, -2) @ yp  # (B, deg+1, deg+1)
         tri = (k[:, None] + k[None, :]) <= deg
         return np.where(tri[..., None], np.moveaxis(full, 0, -1), 0.0)
@@ -361,11 +365,15 @@ def _moment_pinv_bl(mom: np.ndarray, v: np.ndarray, ok1: np.ndarray):
     return 0.5 * (out + np.swapaxes(out, 0, 1)), ok1 & ok2
 
 
-def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | None = None):
+def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | None = None,
+                           dense: bool = True):
     """LS / Taubin / HyperLS from the power sums ``mu`` (7, 7, B) of normalized points.
 
     Returns ``u`` (B, 6), ``ok`` (B,) (False: recompute on the generic path) and ``M``
     (6, 6, B).  ``metric`` (B, 6, 6): LS's ``K^T K`` (see :func:`.algebraic.ls`).
+    ``dense``: problems on which the Cholesky / power-iteration kernel fails are solved
+    by the eigen-decomposition of the same 6 x 6 matrices (False: left ``ok`` False, as
+    FNS wants: it sends them to the generic path whole).
     """
     nb = mu.shape[-1]
     mu_flat = mu.reshape(_G * _G, nb)
@@ -389,7 +397,37 @@ def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | Non
     else:
         z0 = np.einsum("jib,jb->ib", low, np.where(okv, v, 1.0))  # L^T v
         u, ok = _gen_eig_max_bl(nmat, linv, ok, z0)
-    return np.ascontiguousarray(u.T), ok, mom
+    u = np.ascontiguousarray(u.T)
+    redo = ~ok & np.isfinite(mom).all(axis=(0, 1)) & dense
+    if redo.any():
+        # ill-conditioned M (short arcs: the Cholesky pivot or the power iteration's
+        # residual fails): the eigen-decomposition path of the generic methods on the
+        # same 6 x 6 matrices, far cheaper than redoing the per-point sums there
+        u[redo], ok[redo] = _algebraic_dense(method, mu[..., redo], mom[..., redo],
+                                             None if metric is None else metric[redo],
+                                             None if method != "taubin" else nmat[..., redo])
+    return u, ok, mom
+
+
+def _algebraic_dense(method, mu, mom, metric, nmat):
+    """:func:`algebraic_from_moments` on the problems of ``mu`` / ``mom`` (batch-last)
+    through :func:`geomfit._linalg.gen_eig_max` (the linear algebra of
+    :mod:`.algebraic`); returns ``u`` (k, 6), ``ok`` (k,)."""
+    from .._linalg import gen_eig_max
+    from .algebraic import pinv_rank_deficient
+
+    m = np.moveaxis(mom, -1, 0)
+    if method == "ls":
+        nm = np.broadcast_to(np.eye(6), m.shape) if metric is None else metric
+        okp = np.ones(m.shape[0], dtype=bool)
+    elif method == "taubin":
+        nm, okp = np.moveaxis(nmat, -1, 0), np.ones(m.shape[0], dtype=bool)
+    else:
+        mpinv, okp = pinv_rank_deficient(m)
+        mpinv = np.where(okp[:, None, None], mpinv, 0.0)
+        nm = np.moveaxis(_hyper_ls_matrix(mu, np.ascontiguousarray(np.moveaxis(mpinv, 0, -1))), -1, 0)
+    u, ok = gen_eig_max(nm, m)
+    return u, ok & okp
 
 
 def _pad_moments(mu: np.ndarray) -> np.ndarray:
@@ -659,7 +697,7 @@ def run(method: str, x: np.ndarray, w: np.ndarray | None, *, tol: float, max_ite
     if init == "ls":
         kmat = similarity_matrix(c, np.where(ok_n, rms, 1.0))
         metric = np.swapaxes(kmat, -1, -2) @ kmat
-    u, ok, mom = algebraic_from_moments(init, mu, metric)
+    u, ok, mom = algebraic_from_moments(init, mu, metric, dense=method != "fns")
     ok &= ok_mu
     status = np.zeros(nb, dtype=int)
     n_iter = np.zeros(nb, dtype=int)

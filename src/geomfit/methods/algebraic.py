@@ -75,8 +75,16 @@ def moment_pinv(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     """
     if "Mpinv" in problem._cache:
         return problem._cache["Mpinv"]
-    m = sym(problem.moment())
-    n = problem.n
+    res = pinv_rank_deficient(problem.moment())
+    problem._cache["Mpinv"] = res
+    return res
+
+
+def pinv_rank_deficient(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``M^-_{n-1}`` of symmetric positive semidefinite matrices ``m`` (..., n, n) and
+    a mask where it exists (the computation of :func:`moment_pinv`)."""
+    m = sym(m)
+    n = m.shape[-1]
     eye = np.broadcast_to(np.eye(n), m.shape)
     v, ok = gen_eig_max(eye, m)
     v = np.where(ok[..., None], v, 0.0)
@@ -86,9 +94,7 @@ def moment_pinv(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     inv, ok2 = safe_solve(m + c[..., None, None] * vv, eye)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = sym(inv) - vv / (lam + c)[..., None, None]
-    res = (out, ok & ok2)
-    problem._cache["Mpinv"] = res
-    return res
+    return out, ok & ok2
 
 
 def hyper_ls_matrix(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
