@@ -202,6 +202,35 @@ def test_large_occluded_ellipses_from_flat_arcs(seed):
     assert s.false_positives == 0 and s.missed == []
 
 
+@pytest.mark.parametrize("seed", [57, 167, 371, 405])
+def test_occluded_ellipses_from_pairs(seed):
+    """Held-out scenes with an occluded ellipse found only from a pair of its arcs: on 57
+    (31 x 22, 215 degrees visible) the smaller gap between the pair's arcs is the hidden
+    side, the larger one is bridged (``_bridge``: the better covered gap); on 167 (71 x 64,
+    117 degrees) and 405 (48 x 32, 142 degrees) the gap is partly hidden and 0.47 / 0.42
+    covered (``PAIR_BRIDGE``); 371 (82 x 55, 154 degrees) is found with either a pair
+    whose arcs lie 45-90 degrees apart (``PAIR_GAP``) or one whose better gap is 0.43
+    covered."""
+    scene = random_scene(seed)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert s.false_positives == 0 and s.missed == []
+
+
+def test_hypothesis_regathered_around_its_fit():
+    """Seed 420: a small ellipse (23 x 11) seeded by one tip arc used to be reported as a
+    wrong 46 x 16 fit of the part its first conic reached; gathered once more around the
+    accepted fit (``REGATHER``), with the gathered points' merge test allowing for the
+    curvature bias of the tips (``GATHER_UNBIASED``), it is found.  Seed 111: the same
+    second gathering keeps a hypothesis from stopping at half an ellipse (centre within
+    0.5 px)."""
+    for seed in (420, 111):
+        scene = random_scene(seed)
+        s = score_detections(scene, detect_ellipses(scene.image))
+        assert s.false_positives == 0 and s.missed == []
+        for _, dc, *_ in s.errors:
+            assert dc <= 0.5
+
+
 def test_noise_level_estimate():
     """The robust estimate recovers the noise of a scene (edges and clutter barely move the
     median of the pixel differences)."""

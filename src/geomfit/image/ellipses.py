@@ -147,16 +147,34 @@ def _perimeter(a, b):
 def _conic_eval(u: np.ndarray, x: np.ndarray):
     """Sampson distances (S, K) of points ``x`` (K, 2) or (S, K, 2) to conics ``u`` (S, 6)
     and the unit gradient directions (S, K, 2) of the conic polynomial there."""
-    a, b, c, d, e, f = (u[:, k][:, None] for k in range(6))
-    px, py = x[..., 0], x[..., 1]
-    gx = a * px + b * py + F0 * d
-    gy = b * px + c * py + F0 * e
-    q = a * px * px + 2 * b * px * py + c * py * py + 2 * F0 * (d * px + e * py) + F0 * F0 * f
-    gn = np.hypot(gx, gy)
+    dist, gx, gy, gn = _conic_terms(u, x)
     with np.errstate(divide="ignore", invalid="ignore"):
-        dist = q / (2 * gn)
         nrm = np.stack([gx / gn, gy / gn], -1)
     return dist, nrm
+
+
+def _conic_terms(u: np.ndarray, x: np.ndarray):
+    """Sampson distances (S, K), the half gradient ``(gx, gy)`` of the conic polynomial
+    and its norm at the points (see :func:`_conic_eval`)."""
+    a, b, c, d, e, f = (u[:, k][:, None] for k in range(6))
+    px, py = x[..., 0], x[..., 1]
+    fd, fe = F0 * d, F0 * e
+    gx = a * px + b * py + fd
+    gy = b * px + c * py + fe
+    q = px * (gx + fd) + py * (gy + fe) + F0 * F0 * f  # (x, Q x) + 2 F0 (d x + e y) + F0^2 f
+    gn = np.sqrt(gx * gx + gy * gy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = q / (2 * gn)
+    return dist, gx, gy, gn
+
+
+def _conic_eval_cos(u: np.ndarray, x: np.ndarray, n: np.ndarray):
+    """Sampson distances (S, K) of points ``x`` (S, K, 2) to conics ``u`` (S, 6) and the
+    ``|cos|`` of the angle between the conic's normal and the edge normals ``n``."""
+    dist, gx, gy, gn = _conic_terms(u, x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cosang = np.abs(gx * n[..., 0] + gy * n[..., 1]) / gn
+    return dist, cosang
 
 
 def _valid_ellipse(u: np.ndarray, min_axis: float, max_axis: float):
@@ -239,6 +257,8 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
         xi = np.stack([px * px, 2 * px * py, py * py, 2 * F0 * px, 2 * F0 * py,
                        np.full_like(px, F0 * F0)], -1)
     out = np.zeros((s_, a_))
+    if nsig <= 0:
+        return _agreement_near(u, sx, sn, tol, cosmin, chunk * a_)
     for lo in range(0, s_, chunk):
         uu, cc = u[lo : lo + chunk], cov[lo : lo + chunk]
         d, gn = _conic_eval(uu, flat_x[None])
@@ -256,6 +276,37 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
             cosang = np.abs(np.sum(gn * flat_n[None], -1))
             good = (np.abs(d) <= lim) & (cosang >= cosmin)
         out[lo : lo + chunk] = good.reshape(uu.shape[0], a_, k_).mean(-1)
+    return out
+
+
+def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, cosmin: float,
+                    max_pairs: int) -> np.ndarray:
+    """:func:`_agreement` without the band, evaluated only on the (conic, arc) pairs that
+    can agree: an arc whose samples' box misses the square of half-side ``a + 3 tol + 2``
+    around an ellipse's centre has none within Sampson distance ``tol`` of it (outside an
+    ellipse the Sampson distance of a point at distance ``r > a`` from the centre exceeds
+    ``(r^2 - a^2) / 2r``); conics that are not ellipses meet every arc."""
+    from ..models.conic import ConicType, conic_to_ellipse
+
+    s_, a_ = u.shape[0], sx.shape[0]
+    out = np.zeros((s_, a_))
+    if s_ == 0 or a_ == 0:
+        return out
+    c, semi, _, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
+    ell = (kind == int(ConicType.ELLIPSE)) & np.isfinite(semi).all(-1) & np.isfinite(c).all(-1)
+    half = np.where(ell, np.where(ell, semi[:, 0], 0.0) + 3 * tol + 2, np.inf)
+    cc = np.where(ell[:, None], c, 0.0)
+    lo_a, hi_a = sx.min(1), sx.max(1)  # (A, 2)
+    with np.errstate(invalid="ignore"):
+        near = ((lo_a[None] <= (cc + half[:, None])[:, None]) & (hi_a[None] >= (cc - half[:, None])[:, None])).all(-1)
+    ii, aa = np.nonzero(near)
+    step = max(1, max_pairs)
+    for lo in range(0, ii.size, step):
+        i, a = ii[lo : lo + step], aa[lo : lo + step]
+        d, cosang = _conic_eval_cos(u[i], sx[a], sn[a])
+        with np.errstate(all="ignore"):
+            good = (np.abs(d) <= tol) & (cosang >= cosmin)
+        out[i, a] = good.mean(-1)
     return out
 
 
@@ -364,16 +415,17 @@ def detect_ellipses(
     -----
     Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
     remaining arcs (``_seed_pairs``: compatible with one convex curve, their union an
-    ellipse they determine, accepted only where edge points cover at least half of the
-    smaller gap between the two arcs), and last from pairs of free arcs that follow each
-    other along one edge across a junction gap (``_adjacent_arcs``: flat sides of large
-    ellipses, cut into arcs that each turn too little to seed), accepted only when their
-    ellipse fits within ``ADJ_RESIDUAL``.  Last, two detections whose centres lie inside
-    each other's ellipse and whose union passes the merge test are merged into one
-    (``_merge_fragments``: the two sides of one ellipse grown apart).  The module
+    ellipse they determine, accepted only where edge points cover at least
+    ``PAIR_BRIDGE`` of one of the two gaps between the two arcs), and last from pairs of
+    free arcs that follow each other along one edge across a junction gap
+    (``_adjacent_arcs``: flat sides of large ellipses, cut into arcs that each turn too
+    little to seed), accepted only when their ellipse fits within ``ADJ_RESIDUAL``.
+    Last, two detections whose centres lie inside each other's ellipse and whose union
+    passes the merge test are merged into one (``_merge_fragments``: the two sides of one
+    ellipse grown apart).  The module
     constants ``MERGE_RATIO``, ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_TURNING``, ``PAIR_STD``,
     ``PAIR_BRIDGE``, ``JOIN_GAP``, ``ADJ_RESIDUAL``, ``INTERFERENCE_SIGMAS``,
-    ``MERGE_FRAGMENTS`` ... document the switches.
+    ``GATHER_UNBIASED``, ``REGATHER``, ``MERGE_FRAGMENTS`` ... document the switches.
 
     Examples
     --------
@@ -549,9 +601,9 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
         for k in retry if loose.size else ():
             r = semi[k, 0] + tol + 1.0
             box = loose[(np.abs(lx[:, 0] - cen[k, 0]) <= r) & (np.abs(lx[:, 1] - cen[k, 1]) <= r)]
-            d, g = _conic_eval(uu[k : k + 1], ep.xy[box])
+            d, cosang = _conic_eval_cos(uu[k : k + 1], ep.xy[box][None], ep.normal[box][None])
             with np.errstate(invalid="ignore"):
-                near = (np.abs(d[0]) <= tol) & (np.abs(np.sum(g[0] * ep.normal[box], -1)) >= cosmin)
+                near = (np.abs(d[0]) <= tol) & (cosang[0] >= cosmin)
             okv[k] = bridged(k, [box[near]])
         if okv.any():
             _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
@@ -675,6 +727,13 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     rms0 = _rms(np.where(np.isfinite(fit0.residuals), fit0.residuals, 0.0), wts)
     good0 = fit0.ok & _valid_conic(fit0.u, min_axis, max_axis) & (rms0 <= limit)
     u = np.where(good0[:, None], fit0.u, u)
+    if GATHER_UNBIASED and not good0.all():  # ... or on the points moved by the curvature bias
+        fitc = _fit_batch(_unbiased(pts, fit0.u, edge_sigma), wts, "hyper_ls")
+        rmsc = _rms(np.where(np.isfinite(fitc.residuals), fitc.residuals, 0.0), wts)
+        rescued = ~good0 & fitc.ok & _valid_conic(fitc.u, min_axis, max_axis) & (rmsc <= limit)
+        u = np.where(rescued[:, None], fitc.u, u)
+        rms0 = np.where(rescued, rmsc, rms0)
+        good0 |= rescued
     # only ellipses with a chance of enough support go on to the final fit
     okv, cen, semi, ang = _valid_ellipse(u, min_axis, max_axis)
     for k in np.flatnonzero(okv):
@@ -703,6 +762,19 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
             j += 1
         else:
             fits.append((fit[k], float(resid[k]), groups[k]))
+    if REGATHER > 0:
+        # the gathered set of a hypothesis from a short arc covers only what its conic
+        # reached: gather once more around the final fit and keep the refit on the larger
+        # set where it still passes the merge test
+        idx = np.flatnonzero(~bad & np.asarray(fit.ok))
+        if idx.size:
+            g2 = _gather(np.asarray(fit.u)[idx], ep, tol_s[idx], cosmin, arc_of, arc_n)
+            more = [(k, g) for k, g in zip(idx, g2) if g.size >= REGATHER * groups[k].size]
+            if more:
+                f2, r2 = _final_fit([g for _, g in more], ep, method, edge_sigma)
+                for j2, (k, g) in enumerate(more):
+                    if bool(f2.ok[j2]) and r2[j2] <= min(limit[k], REGATHER_RISE * resid[k]):
+                        fits[k] = (f2[j2], float(r2[j2]), g)
     cands = []
     for k, (fk, rk, gk) in enumerate(fits):
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
@@ -829,9 +901,9 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
 
 
 def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray) -> float:
-    """Fraction of the smaller angular gap between two arcs ``pa``, ``pb`` on an ellipse
-    that the points ``pts`` cover (bins as in :func:`_support`, arc-length weighted; 1 when
-    the arcs leave no gap on one side)."""
+    """Fraction of an angular gap between two arcs ``pa``, ``pb`` on an ellipse that the
+    points ``pts`` cover, the better covered of the two gaps (bins as in :func:`_support`,
+    arc-length weighted; 1 when the arcs leave no gap on one side)."""
     a, b = float(semi[0]), float(semi[1])
     nb = int(max(36, np.ceil(_perimeter(a, b) / 3.0)))
     ct, st = np.cos(angle), np.sin(angle)
@@ -856,10 +928,11 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
     runs = np.unique(lab[free])
     if runs.size < 2:  # the arcs are adjacent on one side: nothing to bridge
         return 1.0
+    # the better covered of the two gaps: edge evidence on either side links the arcs
+    # (on an occluded ellipse the smaller gap is often the hidden side)
     size = np.array([w[free & (lab == r)].sum() for r in runs])
-    r = runs[int(np.argmin(size))]
-    sel = free & (lab == r)
-    return float(w[sel & covered].sum() / w[sel].sum())
+    return max(float(w[sel & covered].sum() / w[sel].sum())
+               for sel in (free & (lab == r) for r in runs[np.argsort(-size)[:2]]))
 
 
 def _correlation_length(sigma: float) -> float:
@@ -907,19 +980,38 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
                 cand.append((i, j))
         if not cand:
             return out
-        groups, xy, start = [], [], 0
+        limits = []
         for i, j in cand:
-            pts = np.unique(np.concatenate([out[i].points, out[j].points]), axis=0)
-            groups.append(np.arange(start, start + len(pts)))
-            xy.append(pts)
-            start += len(pts)
+            ni, nj = len(out[i].points), len(out[j].points)
+            pooled = np.sqrt((ni * out[i].residual**2 + nj * out[j].residual**2) / (ni + nj))
+            limits.append(min(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual))
+        unions = [np.unique(np.concatenate([out[i].points, out[j].points]), axis=0) for i, j in cand]
+        # screen: the HyperLS fit of the union (bias-corrected points, as in the final fit)
+        # far above the limit cannot pass after FNS (concentric rims: each contains the
+        # other's centre); the FNS final fit only for the others
+        lmax = max(max(len(p) for p in unions), 5)
+        pts, wts = np.zeros((len(unions), lmax, 2)), np.zeros((len(unions), lmax))
+        for k, p in enumerate(unions):
+            pts[k, : len(p)] = p
+            wts[k, : len(p)] = 1.0
+        f1 = _fit_batch(pts, wts, "hyper_ls")
+        f2 = _fit_batch(_unbiased(pts, f1.u, sigma), wts, "hyper_ls")
+        r2 = _rms(np.where(np.isfinite(f2.residuals), f2.residuals, 0.0), wts)
+        keep = [k for k in range(len(cand)) if np.isfinite(r2[k]) and r2[k] <= MERGE_SCREEN * limits[k]]
+        if not keep:
+            return out
+        cand = [cand[k] for k in keep]
+        limits = [limits[k] for k in keep]
+        groups, xy, start = [], [], 0
+        for k in keep:
+            groups.append(np.arange(start, start + len(unions[k])))
+            xy.append(unions[k])
+            start += len(unions[k])
         fit, resid = _final_fit(groups, _XY(np.concatenate(xy)), method, sigma)
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
         best = None
         for k, (i, j) in enumerate(cand):
-            ni, nj = len(out[i].points), len(out[j].points)
-            pooled = np.sqrt((ni * out[i].residual**2 + nj * out[j].residual**2) / (ni + nj))
-            limit = min(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual)
+            limit = limits[k]
             if not (okv[k] and bool(fit.ok[k]) and resid[k] <= limit and semi[k, 1] >= min_axis_ratio * semi[k, 0]):
                 continue
             if best is None or resid[k] / limit < best[0]:
@@ -1029,11 +1121,20 @@ def _final_fit(groups, ep, method, sigma):
     curvature by that amount (first order in ``sigma kappa``), which otherwise shrinks
     elongated ellipses along their major axis (~0.1 px at a/b = 2, a = 60, sigma = 1.5).
     """
-    from ..models.conic import conic_to_ellipse
-
     pts, wts = _padded(groups, ep.xy)
     fit1 = _fit_batch(pts, wts, "hyper_ls")
-    c, sa, ang, _ = conic_to_ellipse(np.where(np.isfinite(fit1.u), fit1.u, 0.0), F0)
+    pts = _unbiased(pts, fit1.u, sigma)
+    fit = _fit_batch(pts, wts, method)
+    return fit, _rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), wts)
+
+
+def _unbiased(pts: np.ndarray, u: np.ndarray, sigma: float) -> np.ndarray:
+    """(G, N, 2) padded points moved outward along the normal of the ellipse ``u`` (G, 6)
+    by the curvature bias ``sigma^2 kappa / 2`` of smoothed edges (``kappa`` the ellipse's
+    curvature there; groups whose conic is not an ellipse are left as they are)."""
+    from ..models.conic import conic_to_ellipse
+
+    c, sa, ang, _ = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
     ok = np.isfinite(sa).all(-1) & np.isfinite(c).all(-1)
     a = np.where(ok, sa[:, 0], 1.0)[:, None]
     b = np.where(ok, sa[:, 1], 1.0)[:, None]
@@ -1047,9 +1148,7 @@ def _final_fit(groups, ep, method, sigma):
     nn = np.hypot(nx, ny)
     nx, ny = (ct * nx - st * ny) / nn, (st * nx + ct * ny) / nn
     shift = np.where(ok[:, None], 0.5 * sigma * sigma * kappa, 0.0)
-    pts = pts + shift[..., None] * np.stack([nx, ny], -1)
-    fit = _fit_batch(pts, wts, method)
-    return fit, _rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), wts)
+    return pts + shift[..., None] * np.stack([nx, ny], -1)
 
 
 #: a merge of arcs is accepted when its RMS residual is at most MERGE_RATIO times the
@@ -1058,6 +1157,20 @@ def _final_fit(groups, ep, method, sigma):
 #: compares residuals the same way)
 MERGE_RATIO = 2.0
 MERGE_FLOOR = 0.1
+#: the merge test of a hypothesis' gathered edge points (``_accept``) is passed also when
+#: the fit of the points moved outward by the curvature bias of smoothed edges
+#: (``_unbiased``, as in the final fit) passes it: the tip points of a small elongated ellipse (b = 8, tip radius b^2 / a ~
+#: 4 px) lie 0.2-0.28 px inside the conic through its sides, so the uncorrected fit of a
+#: whole small ellipse failed the limit set by its arcs (seed 199)
+GATHER_UNBIASED = True
+#: the accepted fit is gathered once more (around itself, same tolerance); where that set
+#: has >= REGATHER times the points and its refit passes the merge test with an RMS at most
+#: REGATHER_RISE times the first one, it replaces the first (0: off).  A hypothesis from a
+#: short arc otherwise keeps only the part of the ellipse its conic reached (seed 111:
+#: 68 of 136 points, centre 0.5 px off; seed 420).  Without the RMS rise limit the coffee
+#: photograph's crema highlight grew onto its neighbours (1.24x and 1.64x)
+REGATHER = 1.1
+REGATHER_RISE = 1.2
 #: noise-limited images (the image noise raised the Canny thresholds, see
 #: :attr:`geomfit.image.edges.EdgePoints.grad_noise`; inactive otherwise): the expected
 #: localization noise ``loc`` of a group of edge points (:func:`_loc_noise`, LOC_FACTOR =
@@ -1070,6 +1183,10 @@ LOC_RESIDUAL = 2.0
 LOC_ADJ = 1.5
 #: detections that are pieces of one ellipse are merged at the end (``_merge_fragments``)
 MERGE_FRAGMENTS = True
+#: ... and only unions whose HyperLS fit (bias-corrected points) has an RMS within
+#: MERGE_SCREEN times the merge limit go on to the FNS fit of the test (speed only: FNS
+#: lowers the RMS of such a fit by a few percent, not by a third)
+MERGE_SCREEN = 1.5
 #: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
 #: sigmas apart are the two sides of one drawn line and are reported once, on its centre
 #: line (``_merge_strokes``; 0 switches it off).  A 1-3 px line smoothed with sigma 1.5
@@ -1110,19 +1227,24 @@ SEED_AXIS = 0.5
 #: ellipse is determined by them: standard errors of its centre and semi-axes <= PAIR_STD
 #: times its semi-minor axis (two short arcs far apart fit many ellipses; 0.02 lost
 #: small ellipses in clutter whose two best arcs, 12-19 points each, give 0.11: the
-#: bridge test and the final fits guard the rest, 0.06-0.3 all kept synthetic precision)
+#: bridge test and the final fits guard the rest, 0.06-0.3 all kept synthetic precision;
+#: PAIR_GAP 90 missed occluded ellipses whose visible arcs lie closer, e.g. seed 371: its
+#: arc grown alone drifts; 45 and 30 leave coffee and synthetic precision unchanged)
 MAX_PAIRS = 200
-PAIR_GAP = 90.0
+PAIR_GAP = 45.0
 #: arcs of >= min_seed_points whose normal turns >= PAIR_TURNING degrees take part in the
 #: pairs (not only seed-shaped arcs: the two arcs of a pair determine its ellipse, so flat
 #: sides of large ellipses pair up; with 20 or 10, seeds 304 and 315 were missed)
 PAIR_TURNING = 5.0
 PAIR_STD = 0.15
-#: ... and a pair's ellipse is kept only if its edge points cover >= PAIR_BRIDGE of the
-#: smaller angular gap between the two arcs (``_bridge``): the arcs are linked by edge
-#: evidence.  On the coffee photograph the surface covers 0.6 of its gap, the five
-#: spurious pair ellipses (saucer, spoon, cup body) 0-0.27
-PAIR_BRIDGE = 0.5
+#: ... and a pair's ellipse is kept only if its edge points cover >= PAIR_BRIDGE of one
+#: of the two angular gaps between the two arcs, the better covered (``_bridge``): the
+#: arcs are linked by edge evidence.  (The smaller gap only, as first written, is often
+#: the hidden side of an occluded ellipse: seed 57.)  On the coffee photograph the surface
+#: covers 0.55; the closest spurious pair ellipse, (295, 128) 106 x 94, 0.34 (0.3 lets
+#: it in); occluded synthetic ellipses with a partly hidden gap 0.42-0.47 (seeds 405, 167:
+#: 0.4 finds both, 0.45 keeps a wider margin on the photograph and finds 167)
+PAIR_BRIDGE = 0.4
 #: the reported fit of an accepted ellipse leaves out its points with residuals above
 #: TRIM_NSIG robust standard deviations (and above TRIM_FLOOR px), unless fewer than
 #: TRIM_KEEP of the points would remain (``_trim``; 0 switches it off)
@@ -1320,10 +1442,9 @@ def _gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
         near = np.flatnonzero(
             (np.abs(ep.xy[:, 0] - c[k, 0]) <= r) & (np.abs(ep.xy[:, 1] - c[k, 1]) <= r)
         )
-        d, g = _conic_eval(u[k : k + 1], ep.xy[near])
-        cosang = np.abs(np.sum(g[0] * ep.normal[near], -1))
+        d, cosang = _conic_eval_cos(u[k : k + 1], ep.xy[near][None], ep.normal[near][None])
         with np.errstate(invalid="ignore"):
-            good = (np.abs(d[0]) <= tol[k]) & (cosang >= cosmin)
+            good = (np.abs(d[0]) <= tol[k]) & (cosang[0] >= cosmin)
         idx = near[good]
         a = arc_of[idx]
         on_arc = a >= 0

@@ -133,8 +133,14 @@ def match_features(
     Matches (possibly empty: tiny or featureless images give no keypoints)
     """
     g1, g2 = as_gray(image1), as_gray(image2)
-    k1, d1 = _orb(g1, n_keypoints)
-    k2, d2 = _orb(g2, n_keypoints)
+    # the two images' ORB in two threads (scikit-image's filters release the GIL:
+    # ~1.3x on 2 cores, the same keypoints)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        f1 = pool.submit(_orb, g1, n_keypoints)
+        f2 = pool.submit(_orb, g2, n_keypoints)
+        (k1, d1), (k2, d2) = f1.result(), f2.result()
     empty = Matches(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), (len(k1), len(k2)))
     if len(k1) < 2 or len(k2) < 2:
         return empty
