@@ -282,10 +282,13 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
 def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, cosmin: float,
                     max_pairs: int) -> np.ndarray:
     """:func:`_agreement` without the band, evaluated only on the (conic, arc) pairs that
-    can agree: an arc whose samples' box misses the square of half-side ``a + 3 tol + 2``
-    around an ellipse's centre has none within Sampson distance ``tol`` of it (outside an
-    ellipse the Sampson distance of a point at distance ``r > a`` from the centre exceeds
-    ``(r^2 - a^2) / 2r``); conics that are not ellipses meet every arc."""
+    can agree: an arc whose samples' box misses the square of half-side
+    ``a + 2 tol (1 + a / b) + 2`` around an ellipse's centre has no sample within Sampson
+    distance ``tol`` of it (points within Sampson distance ``tol`` of an ellipse lie
+    within ``a + tol (1 + a / b)`` of its centre: the Sampson distance of a thin ellipse
+    stays small along its major axis far beyond the tips; measured max 0.97 of that bound
+    over 6000 random ellipses with b / a down to 0.001, twice it is used); conics that
+    are not ellipses meet every arc."""
     from ..models.conic import ConicType, conic_to_ellipse
 
     s_, a_ = u.shape[0], sx.shape[0]
@@ -294,7 +297,10 @@ def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, c
         return out
     c, semi, _, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
     ell = (kind == int(ConicType.ELLIPSE)) & np.isfinite(semi).all(-1) & np.isfinite(c).all(-1)
-    half = np.where(ell, np.where(ell, semi[:, 0], 0.0) + 3 * tol + 2, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_s = np.where(ell, semi[:, 0], 0.0)
+        half = np.where(ell, a_s + 2 * tol * (1 + a_s / np.where(ell, semi[:, 1], 1.0)) + 2, np.inf)
+    half = np.where(np.isfinite(half), half, np.inf)
     cc = np.where(ell[:, None], c, 0.0)
     lo_a, hi_a = sx.min(1), sx.max(1)  # (A, 2)
     with np.errstate(invalid="ignore"):
@@ -985,29 +991,22 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
             ni, nj = len(out[i].points), len(out[j].points)
             pooled = np.sqrt((ni * out[i].residual**2 + nj * out[j].residual**2) / (ni + nj))
             limits.append(min(np.sqrt((MERGE_RATIO * pooled) ** 2 + MERGE_FLOOR**2), max_residual))
-        unions = [np.unique(np.concatenate([out[i].points, out[j].points]), axis=0) for i, j in cand]
+        xy = [np.unique(np.concatenate([out[i].points, out[j].points]), axis=0) for i, j in cand]
+        ends = np.cumsum([len(p) for p in xy])
+        groups = [np.arange(e - len(p), e) for p, e in zip(xy, ends)]
+        allxy = np.concatenate(xy)
         # screen: the HyperLS fit of the union (bias-corrected points, as in the final fit)
         # far above the limit cannot pass after FNS (concentric rims: each contains the
         # other's centre); the FNS final fit only for the others
-        lmax = max(max(len(p) for p in unions), 5)
-        pts, wts = np.zeros((len(unions), lmax, 2)), np.zeros((len(unions), lmax))
-        for k, p in enumerate(unions):
-            pts[k, : len(p)] = p
-            wts[k, : len(p)] = 1.0
+        pts, wts = _padded(groups, allxy)
         f1 = _fit_batch(pts, wts, "hyper_ls")
         f2 = _fit_batch(_unbiased(pts, f1.u, sigma), wts, "hyper_ls")
         r2 = _rms(np.where(np.isfinite(f2.residuals), f2.residuals, 0.0), wts)
         keep = [k for k in range(len(cand)) if np.isfinite(r2[k]) and r2[k] <= MERGE_SCREEN * limits[k]]
         if not keep:
             return out
-        cand = [cand[k] for k in keep]
-        limits = [limits[k] for k in keep]
-        groups, xy, start = [], [], 0
-        for k in keep:
-            groups.append(np.arange(start, start + len(unions[k])))
-            xy.append(unions[k])
-            start += len(unions[k])
-        fit, resid = _final_fit(groups, _XY(np.concatenate(xy)), method, sigma)
+        cand, limits, xy = [cand[k] for k in keep], [limits[k] for k in keep], [xy[k] for k in keep]
+        fit, resid = _final_fit([groups[k] for k in keep], _XY(allxy), method, sigma)
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
         best = None
         for k, (i, j) in enumerate(cand):
@@ -1185,7 +1184,8 @@ LOC_ADJ = 1.5
 MERGE_FRAGMENTS = True
 #: ... and only unions whose HyperLS fit (bias-corrected points) has an RMS within
 #: MERGE_SCREEN times the merge limit go on to the FNS fit of the test (speed only: FNS
-#: lowers the RMS of such a fit by a few percent, not by a third)
+#: lowers the RMS of such a fit by a few percent; the merges on coffee and 11 synthetic
+#: scenes were the same with the screen off)
 MERGE_SCREEN = 1.5
 #: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
 #: sigmas apart are the two sides of one drawn line and are reported once, on its centre
