@@ -678,11 +678,12 @@ def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_
             cand = np.flatnonzero(new[b])
             cand = cand[np.lexsort((-alen[cand], -agr[b, cand]))][:4]
             base = np.flatnonzero(member[idx[b]])
+            base_pts = [arcs.index[i] for i in base]
+            bss, bn = arc_ss[base].sum(), arc_n[base].sum()
             for a in cand:
-                ids = np.append(base, a)
-                trials.append(np.concatenate([arcs.index[i] for i in ids]))
+                trials.append(np.concatenate(base_pts + [arcs.index[a]]))
                 owner.append((b, a))
-                tpool.append(np.sqrt(arc_ss[ids].sum() / arc_n[ids].sum()))
+                tpool.append(np.sqrt((bss + arc_ss[a]) / (bn + arc_n[a])))
         if trials:
             okt, ut, ct = _check_groups(trials, np.array(tpool), ep, tol, max_residual, min_axis, max_axis)
             best: dict[int, tuple[float, int, int]] = {}
@@ -1353,10 +1354,16 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
         mean_dir.append(np.exp(1j * t).mean(-1))
     with np.errstate(invalid="ignore", divide="ignore"):
         gap = np.abs(np.angle(mean_dir[0] / mean_dir[1]))
-        # ... and determine it: standard errors of the centre and semi-axes <= PAIR_STD b
-        es = fit.ellipse_std
-        rel = np.maximum(np.hypot(es[:, 0], es[:, 1]), es[:, 2:4].max(-1)) / se[:, 1]
-    okp &= (gap >= np.deg2rad(PAIR_GAP)) & (rel <= PAIR_STD)
+    okp &= gap >= np.deg2rad(PAIR_GAP)
+    # ... and determine it: standard errors of the centre and semi-axes <= PAIR_STD b
+    # (the error bars only of the pairs still in)
+    rel = np.full(okp.shape, np.inf)
+    cand = np.flatnonzero(okp)
+    if cand.size:
+        es = fit[cand].ellipse_std
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel[cand] = np.maximum(np.hypot(es[:, 0], es[:, 1]), es[:, 2:4].max(-1)) / se[cand, 1]
+    okp &= rel <= PAIR_STD
     sel = np.flatnonzero(okp)
     if sel.size == 0:
         return empty
