@@ -248,33 +248,24 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
     the covariance ``cov`` of ``u`` (``sqrt(xi^T V[u] xi) / sqrt((u, V0[xi] u))``, the
     curve band of :func:`geomfit.uncertainty.curve_band`): far from the arcs a conic was
     fitted to its position is uncertain, and the tolerance grows accordingly."""
+    if nsig <= 0:
+        return _agreement_near(u, sx, sn, tol, cosmin, chunk * sx.shape[0])
     s_, a_, k_ = u.shape[0], sx.shape[0], sx.shape[1]
     flat_x = sx.reshape(-1, 2)
     flat_n = sn.reshape(-1, 2)
     px, py = flat_x[:, 0], flat_x[:, 1]
-    xi = None
-    if nsig > 0:
-        xi = np.stack([px * px, 2 * px * py, py * py, 2 * F0 * px, 2 * F0 * py,
-                       np.full_like(px, F0 * F0)], -1)
+    xi = np.stack([px * px, 2 * px * py, py * py, 2 * F0 * px, 2 * F0 * py,
+                   np.full_like(px, F0 * F0)], -1)
     out = np.zeros((s_, a_))
-    if nsig <= 0:
-        return _agreement_near(u, sx, sn, tol, cosmin, chunk * a_)
     for lo in range(0, s_, chunk):
         uu, cc = u[lo : lo + chunk], cov[lo : lo + chunk]
-        d, gn = _conic_eval(uu, flat_x[None])
-        lim = tol
-        if nsig > 0:
-            q = np.sum((xi[None] @ cc) * xi[None], -1)  # xi^T V[u] xi
-            a, b, c, dd, e = (uu[:, k][:, None] for k in range(5))
-            gx = a * px + b * py + F0 * dd
-            gy = b * px + c * py + F0 * e
-            with np.errstate(all="ignore"):  # sqrt((u, V0[xi] u)) = 2 ||Q x + b||
-                band = np.sqrt(np.clip(q, 0.0, None)) / (2 * np.hypot(gx, gy))
-                band = np.minimum(np.where(np.isfinite(band), band, max_band), max_band)
-            lim = tol + nsig * band
-        with np.errstate(all="ignore"):
-            cosang = np.abs(np.sum(gn * flat_n[None], -1))
-            good = (np.abs(d) <= lim) & (cosang >= cosmin)
+        d, gx, gy, gn = _conic_terms(uu, flat_x[None])
+        q = np.sum((xi[None] @ cc) * xi[None], -1)  # xi^T V[u] xi
+        with np.errstate(all="ignore"):  # sqrt((u, V0[xi] u)) = 2 ||Q x + b||
+            band = np.sqrt(np.clip(q, 0.0, None)) / (2 * gn)
+            band = np.minimum(np.where(np.isfinite(band), band, max_band), max_band)
+            cosang = np.abs(gx * flat_n[:, 0] + gy * flat_n[:, 1]) / gn
+            good = (np.abs(d) <= tol + nsig * band) & (cosang >= cosmin)
         out[lo : lo + chunk] = good.reshape(uu.shape[0], a_, k_).mean(-1)
     return out
 
@@ -996,18 +987,19 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
         ends = np.cumsum([len(p) for p in xy])
         groups = [np.arange(e - len(p), e) for p, e in zip(xy, ends)]
         allxy = np.concatenate(xy)
-        # screen: the HyperLS fit of the union (bias-corrected points, as in the final fit)
-        # far above the limit cannot pass after FNS (concentric rims: each contains the
-        # other's centre); the FNS final fit only for the others
+        # the final fit's steps (:func:`_final_fit`), screened: the HyperLS fit of the
+        # union's bias-corrected points far above the limit cannot pass after FNS
+        # (concentric rims: each contains the other's centre); FNS only for the others
         pts, wts = _padded(groups, allxy)
-        f1 = _fit_batch(pts, wts, "hyper_ls")
-        f2 = _fit_batch(_unbiased(pts, f1.u, sigma), wts, "hyper_ls")
+        pts = _unbiased(pts, _fit_batch(pts, wts, "hyper_ls").u, sigma)
+        f2 = _fit_batch(pts, wts, "hyper_ls")
         r2 = _rms(np.where(np.isfinite(f2.residuals), f2.residuals, 0.0), wts)
         keep = [k for k in range(len(cand)) if np.isfinite(r2[k]) and r2[k] <= MERGE_SCREEN * limits[k]]
         if not keep:
             return out
         cand, limits, xy = [cand[k] for k in keep], [limits[k] for k in keep], [xy[k] for k in keep]
-        fit, resid = _final_fit([groups[k] for k in keep], _XY(allxy), method, sigma)
+        fit = _fit_batch(pts[keep], wts[keep], method)
+        resid = _rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), wts[keep])
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
         best = None
         for k, (i, j) in enumerate(cand):

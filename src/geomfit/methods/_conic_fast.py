@@ -403,30 +403,26 @@ def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | Non
         # ill-conditioned M (short arcs: the Cholesky pivot or the power iteration's
         # residual fails): the eigen-decomposition path of the generic methods on the
         # same 6 x 6 matrices, far cheaper than redoing the per-point sums there
-        u[redo], ok[redo] = _algebraic_dense(method, mu[..., redo], mom[..., redo],
-                                             None if metric is None else metric[redo],
-                                             None if method != "taubin" else nmat[..., redo])
+        u[redo], ok[redo] = _algebraic_dense(method, mu[..., redo], mom[..., redo], nmat[..., redo])
     return u, ok, mom
 
 
-def _algebraic_dense(method, mu, mom, metric, nmat):
+def _algebraic_dense(method, mu, mom, nmat):
     """:func:`algebraic_from_moments` on the problems of ``mu`` / ``mom`` (batch-last)
     through :func:`geomfit._linalg.gen_eig_max` (the linear algebra of
-    :mod:`.algebraic`); returns ``u`` (k, 6), ``ok`` (k,)."""
+    :mod:`.algebraic`); ``nmat`` (6, 6, k) is the kernel's N, recomputed for HyperLS
+    (it depends on ``M^-``, which the kernel may have failed on).  Returns ``u`` (k, 6),
+    ``ok`` (k,)."""
     from .._linalg import gen_eig_max
     from .algebraic import pinv_rank_deficient
 
     m = np.moveaxis(mom, -1, 0)
-    if method == "ls":
-        nm = np.broadcast_to(np.eye(6), m.shape) if metric is None else metric
-        okp = np.ones(m.shape[0], dtype=bool)
-    elif method == "taubin":
-        nm, okp = np.moveaxis(nmat, -1, 0), np.ones(m.shape[0], dtype=bool)
-    else:
+    okp = np.ones(m.shape[0], dtype=bool)
+    if method == "hyper_ls":
         mpinv, okp = pinv_rank_deficient(m)
         mpinv = np.where(okp[:, None, None], mpinv, 0.0)
-        nm = np.moveaxis(_hyper_ls_matrix(mu, np.ascontiguousarray(np.moveaxis(mpinv, 0, -1))), -1, 0)
-    u, ok = gen_eig_max(nm, m)
+        nmat = _hyper_ls_matrix(mu, np.ascontiguousarray(np.moveaxis(mpinv, 0, -1)))
+    u, ok = gen_eig_max(np.moveaxis(nmat, -1, 0), m)
     return u, ok & okp
 
 
