@@ -22,7 +22,11 @@ from reference import fit_reference, same_up_to_sign
 
 FIT = importlib.import_module("geomfit.fit")
 FAST = list(cf.FAST_METHODS)
-TOL_U = {"ls": 1e-9, "taubin": 1e-10, "hyper_ls": 1e-10, "fns": 1e-8}
+# (the sigma = 1e-6 problems have cond(M) ~ 3e14: on problem 1 of seed 2 the kernel's
+# eigen-decomposition path and the generic gen_eig_max path are each 1.7e-9 from the
+# 60-digit solution of the same 6 x 6 matrices, and differ by 1e-9; the statistical
+# error of that fit is 3e-6)
+TOL_U = {"ls": 1e-9, "taubin": 1e-8, "hyper_ls": 1e-8, "fns": 1e-8}
 
 
 def _fit(x, method, fast: bool, monkeypatch, **kw):

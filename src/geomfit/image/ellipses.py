@@ -177,6 +177,91 @@ def _conic_eval_cos(u: np.ndarray, x: np.ndarray, n: np.ndarray):
     return dist, cosang
 
 
+def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: np.ndarray,
+              tol: float, cosmin: float) -> np.ndarray:
+    """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` of
+    their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
+    normal (:func:`_conic_eval_cos`'s test; a vanishing gradient fails).  ``u`` is (6, P)
+    (one conic per column), the points (K, P): the long axis last keeps numpy's inner
+    loops long (3x faster than (P, K) with K = 12)."""
+    a, b, c, d, e, f = u
+    fd, fe = F0 * d, F0 * e
+    gx = a * px + b * py + fd
+    gy = b * px + c * py + fe
+    q = px * (gx + fd) + py * (gy + fe) + F0 * F0 * f  # (x, Q x) + 2 F0 (d x + e y) + F0^2 f
+    with np.errstate(invalid="ignore", over="ignore"):
+        gn = np.sqrt(gx * gx + gy * gy)
+        good = np.abs(q) <= (2.0 * tol) * gn
+        good &= np.abs(gx * nx + gy * ny) >= cosmin * gn
+        good &= gn > 0
+    return good
+
+
+class _BoxQuery:
+    """Indices (ascending) of the points ``xy`` (M, 2) within the square of half-side ``r``
+    around ``(cx, cy)`` (borders included), by binary search on the sorted ``x``."""
+
+    def __init__(self, xy: np.ndarray):
+        self.order = np.argsort(xy[:, 0], kind="stable")
+        self.xs = xy[self.order, 0]
+        self.ys = xy[self.order, 1]
+
+    def __call__(self, cx: float, cy: float, r: float) -> np.ndarray:
+        lo = int(np.searchsorted(self.xs, cx - r, side="left"))
+        hi = int(np.searchsorted(self.xs, cx + r, side="right"))
+        return np.sort(self.order[lo:hi][np.abs(self.ys[lo:hi] - cy) <= r])
+
+
+def _ring_bounds(b, tol):
+    """Range ``[r_lo, r_hi]`` of the elliptical radius ``r`` (1 on the ellipse) of the
+    points within Sampson distance ``tol`` of an ellipse of semi-minor axis ``b``.
+
+    In the ellipse's frame the Sampson distance is ``|r^2 - 1| / (2 |(x'/a^2, y'/b^2)|)``
+    and ``|(x'/a^2, y'/b^2)| <= r / b``, so ``|S| <= tol`` needs ``|r^2 - 1| <= 2 t r``
+    (``t = tol / b``): ``r`` within ``sqrt(1 + t^2) -+ t`` (a relative 1e-6 added)."""
+    t = tol * (1 + 1e-6) / b
+    return np.sqrt(1 + t * t) - t, np.sqrt(1 + t * t) + t
+
+
+class _RingQuery:
+    """Indices (ascending) of the points ``xy`` (M, 2) that can lie within Sampson distance
+    ``tol`` of an ellipse: those in the grid cells that meet the ring of
+    :func:`_ring_bounds` (``r`` is ``1/b``-Lipschitz, so a cell of half-diagonal ``h``
+    whose centre has radius ``r_c`` holds radii within ``r_c -+ h / b``)."""
+
+    def __init__(self, xy: np.ndarray, cell: float = 12.0):
+        self.cell = float(cell)
+        lo = xy.min(0) if len(xy) else np.zeros(2)
+        self.lo = lo
+        ij = np.floor((xy - lo) / self.cell).astype(np.int64) if len(xy) else np.zeros((0, 2), np.int64)
+        self.nx = int(ij[:, 0].max(initial=0)) + 1
+        self.ny = int(ij[:, 1].max(initial=0)) + 1
+        key = ij[:, 1] * self.nx + ij[:, 0]
+        self.order = np.argsort(key, kind="stable")
+        counts = np.bincount(key, minlength=self.nx * self.ny)
+        self.start = np.concatenate([[0], np.cumsum(counts)])
+        cells = np.flatnonzero(counts)
+        self.cells = cells
+        self.cx = lo[0] + (cells % self.nx + 0.5) * self.cell
+        self.cy = lo[1] + (cells // self.nx + 0.5) * self.cell
+        self.half = self.cell * np.sqrt(0.5) * (1 + 1e-9)
+
+    def __call__(self, center, semi, angle, tol: float) -> np.ndarray:
+        a, c = float(semi[0]), float(semi[1])  # along ``angle``, across
+        b = min(a, c)
+        r_lo, r_hi = _ring_bounds(b, tol)
+        ct, st = np.cos(angle), np.sin(angle)
+        dx, dy = self.cx - center[0], self.cy - center[1]
+        r = np.hypot((ct * dx + st * dy) / a, (ct * dy - st * dx) / c)
+        slack = self.half / b
+        hit = self.cells[(r - slack <= r_hi) & (r + slack >= r_lo)]
+        if hit.size == 0:
+            return np.zeros(0, dtype=np.int64)
+        lo, n = self.start[hit], self.start[hit + 1] - self.start[hit]
+        pos = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+        return np.sort(self.order[pos])
+
+
 def _valid_ellipse(u: np.ndarray, min_axis: float, max_axis: float):
     from ..models.conic import ConicType, conic_to_ellipse
 
@@ -201,18 +286,27 @@ def _valid_conic(u: np.ndarray, min_axis: float, max_axis: float) -> np.ndarray:
 
 def _padded(groups: list[np.ndarray], xy: np.ndarray, max_points: int | None = None):
     """(G, L, 2) points and (G, L) weights of index groups (strided down to
-    ``max_points``)."""
-    sel = []
-    for g in groups:
-        if max_points is not None and g.size > max_points:
-            g = g[np.linspace(0, g.size - 1, max_points).round().astype(int)]
-        sel.append(g)
-    lmax = max(max(g.size for g in sel), 5)
-    pts = np.zeros((len(sel), lmax, 2))
-    w = np.zeros((len(sel), lmax))
-    for i, g in enumerate(sel):
-        pts[i, : g.size] = xy[g]
-        w[i, : g.size] = 1.0
+    ``max_points``: the points at ``round(linspace(0, n - 1, max_points))``)."""
+    sizes = np.array([g.size for g in groups], dtype=np.int64)
+    n_sel = sizes if max_points is None else np.minimum(sizes, max_points)
+    lmax = max(int(n_sel.max(initial=0)), 5)
+    pts = np.zeros((len(groups), lmax, 2))
+    w = np.zeros((len(groups), lmax))
+    total = int(n_sel.sum())
+    if total == 0:
+        return pts, w
+    flat = np.concatenate(groups)
+    row = np.repeat(np.arange(len(groups)), n_sel)
+    col = np.arange(total) - np.repeat(np.cumsum(n_sel) - n_sel, n_sel)
+    local = col
+    big = sizes > n_sel
+    if big.any():  # np.linspace's values: i * ((n - 1) / (m - 1)), the last one exact
+        step = np.where(big, (sizes - 1) / np.maximum(n_sel - 1, 1), 1.0)
+        strided = np.round(col * step[row]).astype(np.int64)
+        strided = np.where((col == n_sel[row] - 1) & (n_sel[row] > 1), sizes[row] - 1, strided)
+        local = np.where(big[row], strided, col)
+    pts[row, col] = xy[flat[np.repeat(np.cumsum(sizes) - sizes, n_sel) + local]]
+    w[row, col] = 1.0
     return pts, w
 
 
@@ -249,7 +343,7 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
     curve band of :func:`geomfit.uncertainty.curve_band`): far from the arcs a conic was
     fitted to its position is uncertain, and the tolerance grows accordingly."""
     if nsig <= 0:
-        return _agreement_near(u, sx, sn, tol, cosmin, chunk * sx.shape[0])
+        return _agreement_near(u, sx, sn, tol, cosmin, 8192)
     s_, a_, k_ = u.shape[0], sx.shape[0], sx.shape[1]
     flat_x = sx.reshape(-1, 2)
     flat_n = sn.reshape(-1, 2)
@@ -273,7 +367,8 @@ def _agreement(u: np.ndarray, cov: np.ndarray, sx: np.ndarray, sn: np.ndarray, t
 def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, cosmin: float,
                     max_pairs: int) -> np.ndarray:
     """:func:`_agreement` without the band, evaluated only on the (conic, arc) pairs that
-    can agree: an arc whose samples' box misses the square of half-side
+    can agree: arcs that miss an ellipse's ring (:func:`_ring_bounds`) are skipped, and
+    so are those whose samples' box misses the square of half-side
     ``a + 2 tol (1 + a / b) + 2`` around an ellipse's centre has no sample within Sampson
     distance ``tol`` of it (points within Sampson distance ``tol`` of an ellipse lie
     within ``a + tol (1 + a / b)`` of its centre: the Sampson distance of a thin ellipse
@@ -286,24 +381,44 @@ def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, c
     out = np.zeros((s_, a_))
     if s_ == 0 or a_ == 0:
         return out
-    c, semi, _, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
+    c, semi, ang, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
     ell = (kind == int(ConicType.ELLIPSE)) & np.isfinite(semi).all(-1) & np.isfinite(c).all(-1)
+    ell &= np.isfinite(ang)
     with np.errstate(divide="ignore", invalid="ignore"):
         a_s = np.where(ell, semi[:, 0], 0.0)
         half = np.where(ell, a_s + 2 * tol * (1 + a_s / np.where(ell, semi[:, 1], 1.0)) + 2, np.inf)
     half = np.where(np.isfinite(half), half, np.inf)
     cc = np.where(ell[:, None], c, 0.0)
     lo_a, hi_a = sx.min(1), sx.max(1)  # (A, 2)
-    with np.errstate(invalid="ignore"):
-        near = ((lo_a[None] <= (cc + half[:, None])[:, None]) & (hi_a[None] >= (cc - half[:, None])[:, None])).all(-1)
+    with np.errstate(all="ignore"):
+        near = np.less_equal.outer(cc[:, 0] - half, hi_a[:, 0])
+        near &= np.greater_equal.outer(cc[:, 0] + half, lo_a[:, 0])
+        near &= np.less_equal.outer(cc[:, 1] - half, hi_a[:, 1])
+        near &= np.greater_equal.outer(cc[:, 1] + half, lo_a[:, 1])
+        # the ring of :func:`_ring_bounds`; ``r`` is 1/b-Lipschitz, so an arc whose
+        # samples lie within ``rho`` of their mean ``m`` has ``r`` within ``r(m) +- rho / b``
+        bs = np.where(ell, np.minimum(semi[:, 0], semi[:, 1]), 1.0)
+        r_lo, r_hi = _ring_bounds(bs, tol)
+        m = sx.mean(1)  # (A, 2)
+        rho = np.sqrt(np.max(np.sum((sx - m[:, None]) ** 2, -1), -1)) * (1 + 1e-9) + 1e-9
+        ca, sa = np.cos(ang), np.sin(ang)
+        dx = m[None, :, 0] - cc[:, 0, None]
+        dy = m[None, :, 1] - cc[:, 1, None]
+        ax = np.where(ell, semi[:, 0], 1.0)[:, None]
+        cx_ = np.where(ell, semi[:, 1], 1.0)[:, None]
+        r = np.hypot((ca[:, None] * dx + sa[:, None] * dy) / ax, (ca[:, None] * dy - sa[:, None] * dx) / cx_)
+        slack = rho[None, :] / bs[:, None]
+        ring = (r - slack <= r_hi[:, None]) & (r + slack >= r_lo[:, None])
+        near &= ring | ~ell[:, None]
     ii, aa = np.nonzero(near)
+    sxx, sxy = np.ascontiguousarray(sx[..., 0].T), np.ascontiguousarray(sx[..., 1].T)  # (K, A)
+    snx, sny = np.ascontiguousarray(sn[..., 0].T), np.ascontiguousarray(sn[..., 1].T)
+    ut = np.ascontiguousarray(u.T)
     step = max(1, max_pairs)
     for lo in range(0, ii.size, step):
         i, a = ii[lo : lo + step], aa[lo : lo + step]
-        d, cosang = _conic_eval_cos(u[i], sx[a], sn[a])
-        with np.errstate(all="ignore"):
-            good = (np.abs(d) <= tol) & (cosang >= cosmin)
-        out[i, a] = good.mean(-1)
+        good = _on_conic(ut[:, i], sxx[:, a], sxy[:, a], snx[:, a], sny[:, a], tol, cosmin)
+        out[i, a] = good.mean(0)
     return out
 
 
@@ -590,18 +705,16 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
             return _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
                            ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
 
-        for k in np.flatnonzero(okv):
-            okv[k] = bridged(k)
-        retry = np.flatnonzero(~okv & _valid_ellipse(uu, min_axis, max_axis)[0])
+        # (one test with the loose points: adding points never lowers the coverage)
         loose = np.flatnonzero(arc_of < 0)
-        lx = ep.xy[loose]
-        for k in retry if loose.size else ():
-            r = semi[k, 0] + tol + 1.0
-            box = loose[(np.abs(lx[:, 0] - cen[k, 0]) <= r) & (np.abs(lx[:, 1] - cen[k, 1]) <= r)]
-            d, cosang = _conic_eval_cos(uu[k : k + 1], ep.xy[box][None], ep.normal[box][None])
-            with np.errstate(invalid="ignore"):
-                near = (np.abs(d[0]) <= tol) & (cosang[0] >= cosmin)
-            okv[k] = bridged(k, [box[near]])
+        loose_ring = _RingQuery(ep.xy[loose])
+        for k in np.flatnonzero(okv):
+            extra = []
+            if loose.size:
+                box = loose[loose_ring(cen[k], semi[k], ang[k], tol)]
+                bx, bn = ep.xy[box], ep.normal[box]
+                extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
+            okv[k] = bridged(k, extra)
         if okv.any():
             _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
     # 3. pairs of free arcs that continue each other across a junction gap
@@ -1303,16 +1416,19 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
     # pairs of one polarity, tested in chunks (memory: pairs x tangents x samples)
     ii, jj = np.nonzero(np.triu(sgn[:, None] == sgn[None, :], 1))
 
-    def inside(i, j):  # every sample of arc j inside every tangent k of arc i (pairs i, j)
-        diff = x[j][:, None, :, :] - xt[i][:, :, None, :]  # (P, k, m, 2)
-        d = np.sum(diff * nin[i][:, :, None, :], -1)
-        dist = np.sqrt(np.sum(diff * diff, -1))
+    def inside(i, j, tk=slice(None), sm=slice(None)):
+        # every sample ``sm`` of arc j inside every tangent ``tk`` of arc i (pairs i, j)
+        diff = x[j][:, None, sm, :] - xt[i][:, tk, None, :]  # (P, k, m, 2)
+        d = np.einsum("pkmc,pkc->pkm", diff, nin[i][:, tk])
+        dist = np.sqrt(np.einsum("pkmc,pkmc->pkm", diff, diff))
         return (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
 
     ok = np.zeros(ii.size, dtype=bool)
+    few_t, few_s = slice(None, None, 4), slice(None, None, 5)  # a necessary condition first
     for lo in range(0, ii.size, 4096):
         i, j = ii[lo : lo + 4096], jj[lo : lo + 4096]
-        ok[lo : lo + 4096] = inside(i, j) & inside(j, i)
+        pre = np.flatnonzero(inside(i, j, few_t, few_s) & inside(j, i, few_t, few_s))
+        ok[lo + pre] = inside(i[pre], j[pre]) & inside(j[pre], i[pre])
     ii, jj = ii[ok], jj[ok]
     if ii.size == 0:
         return empty
@@ -1431,20 +1547,22 @@ def _gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
     (a straight edge touching the ellipse contributes nothing)."""
     from ..models.conic import conic_to_ellipse
 
-    c, s, ang, _ = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
+    from ..models.conic import ConicType
+
+    c, s, ang, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
+    box = _BoxQuery(ep.xy)
+    ring = _RingQuery(ep.xy)
     out = []
     for k in range(u.shape[0]):
         if not np.isfinite(s[k]).all():
             out.append(np.zeros(0, dtype=int))
             continue
-        r = s[k, 0] + tol[k] + 1
-        near = np.flatnonzero(
-            (np.abs(ep.xy[:, 0] - c[k, 0]) <= r) & (np.abs(ep.xy[:, 1] - c[k, 1]) <= r)
-        )
-        d, cosang = _conic_eval_cos(u[k : k + 1], ep.xy[near][None], ep.normal[near][None])
-        with np.errstate(invalid="ignore"):
-            good = (np.abs(d[0]) <= tol[k]) & (cosang[0] >= cosmin)
-        idx = near[good]
+        if kind[k] == int(ConicType.ELLIPSE) and np.isfinite(ang[k]) and min(s[k]) > 0:
+            near = ring(c[k], s[k], ang[k], float(tol[k]))
+        else:
+            near = box(c[k, 0], c[k, 1], s[k, 0] + tol[k] + 1)
+        nx_, nn_ = ep.xy[near], ep.normal[near]
+        idx = near[_on_conic(u[k], nx_[:, 0], nx_[:, 1], nn_[:, 0], nn_[:, 1], float(tol[k]), cosmin)]
         a = arc_of[idx]
         on_arc = a >= 0
         if on_arc.any():

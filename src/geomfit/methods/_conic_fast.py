@@ -258,11 +258,23 @@ def _normalize_cols(v: np.ndarray) -> np.ndarray:
     return v / np.sqrt(np.einsum("ib,ib->b", v, v))
 
 
-def _power(c: np.ndarray, z: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _power(c: np.ndarray, z: np.ndarray, steps: int, more: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Power iteration on symmetric ``c`` (n, n, B) from ``z`` (n, B): the eigenvector of
     largest ``|eigenvalue|`` (the callers start close to it and the eigenvalue is well
-    separated) and the relative residual ``|c z - lam z| / |lam|`` of the result."""
-    z = _normalize_cols(z)
+    separated) and the relative residual ``|c z - lam z| / |lam|`` of the result.
+    ``more``: up to that many further steps (in rounds of ``steps``) on the problems
+    whose residual is still above ``_EIG_TOL`` (a slowly separating eigenvalue)."""
+    z, res = _power_steps(c, _normalize_cols(z), steps)
+    todo = np.flatnonzero(np.isfinite(res) & (res >= _EIG_TOL))
+    for _ in range(more // max(steps, 1)):
+        if todo.size == 0:
+            break
+        z[:, todo], res[todo] = _power_steps(c[..., todo], z[:, todo], steps)
+        todo = todo[np.isfinite(res[todo]) & (res[todo] >= _EIG_TOL)]
+    return z, res
+
+
+def _power_steps(c: np.ndarray, z: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
     for _ in range(steps):
         z_new = _normalize_cols(_mv(c, z))
         z = z_new * np.sign(np.einsum("ib,ib->b", z_new, z) + 0.0)
@@ -282,6 +294,9 @@ _EIG_TOL = 1e-12
 #: about (data spread / noise)^2, and the start is close, so a few steps reach
 #: rounding; problems whose residual stays above _EIG_TOL take the generic path
 _POWER_STEPS = 6
+#: further power steps, at most, for the problems not converged after _POWER_STEPS (the
+#: second eigenvalue close to the first: short arcs); cheaper than the generic path
+_POWER_MORE = 36
 
 
 def _smallest_eig_bl(linv: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -294,7 +309,7 @@ def _smallest_eig_bl(linv: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.n
     return v, ok & (res < _EIG_TOL) & np.isfinite(v).all(axis=0)
 
 
-def _gen_eig_max_bl(nmat: np.ndarray, linv: np.ndarray, ok: np.ndarray, z0: np.ndarray):
+def _gen_eig_max_bl(nmat: np.ndarray, linv: np.ndarray, ok: np.ndarray, z0: np.ndarray, more: int = 0):
     """Largest-``|mu|`` solution of ``N u = mu M u`` with ``M = L L^T``, ``linv = L^-1``
     (batch-last), by power iteration on ``L^-1 N L^-T`` from ``z0`` (the caller passes
     ``L^T v`` with ``v`` the LS solution, close to the answer).  Returns ``u``
@@ -303,7 +318,7 @@ def _gen_eig_max_bl(nmat: np.ndarray, linv: np.ndarray, ok: np.ndarray, z0: np.n
     c = 0.5 * (c + np.swapaxes(c, 0, 1))
     eye = np.eye(c.shape[0])[..., None]
     with np.errstate(all="ignore"):
-        z, res = _power(np.where(ok, c, eye), np.where(ok, z0, 1.0), _POWER_STEPS)
+        z, res = _power(np.where(ok, c, eye), np.where(ok, z0, 1.0), _POWER_STEPS, more)
         u = _normalize_cols(_mv(np.swapaxes(linv, 0, 1), z))
     good = ok & (res < _EIG_TOL) & np.isfinite(u).all(axis=0)
     return u, good
@@ -365,6 +380,15 @@ def _moment_pinv_bl(mom: np.ndarray, v: np.ndarray, ok1: np.ndarray):
     return 0.5 * (out + np.swapaxes(out, 0, 1)), ok1 & ok2
 
 
+#: batches up to this many problems take :func:`_algebraic_eig` (one LAPACK eigen-
+#: decomposition per problem, few numpy calls) instead of the Cholesky / power-iteration
+#: kernel, whose dozens of small batch-last calls cost more there, and whose power
+#: iteration gives up on ill-conditioned short arcs (measured, /tmp timing script over
+#: 8-10000 problems of 50-300 points: HyperLS 2-5x faster up to 700 problems, 2x slower
+#: at 3000 well-conditioned ones; Taubin and LS break even near 250-700)
+EIG_BATCH = {"hyper_ls": 1024, "taubin": 256, "ls": 256}
+
+
 def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | None = None,
                            dense: bool = True):
     """LS / Taubin / HyperLS from the power sums ``mu`` (7, 7, B) of normalized points.
@@ -378,6 +402,9 @@ def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | Non
     nb = mu.shape[-1]
     mu_flat = mu.reshape(_G * _G, nb)
     mom = _gather(mu_flat, _M_IDX, _M_CF)
+    if dense and nb <= EIG_BATCH.get(method, 0):
+        u, ok = _algebraic_eig(method, mu, mom, metric)
+        return u, ok, mom
     low, ok = _chol(mom, _CHOL_RTOL)
     linv = _tril_inv(low)
     v, okv = _smallest_eig_bl(linv, ok)  # the LS solution: start of the power iteration
@@ -396,7 +423,8 @@ def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | Non
         u, ok = v, okv
     else:
         z0 = np.einsum("jib,jb->ib", low, np.where(okv, v, 1.0))  # L^T v
-        u, ok = _gen_eig_max_bl(nmat, linv, ok, z0)
+        # (FNS, dense False, keeps the short iteration: its generic path is its fallback)
+        u, ok = _gen_eig_max_bl(nmat, linv, ok, z0, _POWER_MORE if dense else 0)
     u = np.ascontiguousarray(u.T)
     redo = ~ok & np.isfinite(mom).all(axis=(0, 1)) & dense
     if redo.any():
@@ -405,6 +433,58 @@ def algebraic_from_moments(method: str, mu: np.ndarray, metric: np.ndarray | Non
         # same 6 x 6 matrices, far cheaper than redoing the per-point sums there
         u[redo], ok[redo] = _algebraic_dense(method, mu[..., redo], mom[..., redo], nmat[..., redo])
     return u, ok, mom
+
+
+def _algebraic_eig(method: str, mu: np.ndarray, mom: np.ndarray, metric: np.ndarray | None):
+    """:func:`algebraic_from_moments` through one batched eigen-decomposition of ``M``
+    (LAPACK, batch-first) instead of the Cholesky / power-iteration kernel: ``M = V W
+    V^T`` gives the LS solution (``V e_1``), HyperLS's ``M^-_5`` (``sum_{i>1} v_i v_i^T
+    / w_i``, MATH.md sec. 1) and the whitening ``S = V W^-1/2`` of the generalized
+    problem ``N u = mu M u``, whose largest-``|mu|`` solution is ``S z`` with ``z`` the
+    top eigenvector of ``S^T N S`` (the exact path of :func:`geomfit._linalg.gen_eig_max`;
+    one null direction of ``M``, noise-free data, is the solution itself).  Fewer, larger
+    numpy calls: faster than the kernel below a few thousand problems.  ``ok`` False
+    (the caller's generic path) where ``M`` has more than one null direction or its
+    second eigenvalue vanishes (HyperLS's ``M^-_5`` undefined).  Returns ``u`` (B, 6),
+    ``ok`` (B,)."""
+    from .._linalg import _EPS, normalize, safe_eigh
+
+    n = mom.shape[0]
+    m = np.moveaxis(mom, -1, 0)
+    m = 0.5 * (m + np.swapaxes(m, -1, -2))
+    w, vec, ok = safe_eigh(m)
+    with np.errstate(invalid="ignore"):
+        scale = np.where(ok, np.abs(w).max(-1, initial=0.0), 1.0)
+        null_tol = 64 * n * _EPS * np.where(scale > 0, scale, 1.0)
+        is_null = w <= null_tol[:, None]
+    n_null = is_null.sum(-1)
+    ok &= (n_null <= 1) & (scale > 0)
+    if method == "ls" and metric is None:
+        return np.ascontiguousarray(vec[:, :, 0]), ok
+    if method == "ls":
+        nmat = metric
+    elif method == "taubin":
+        nmat = np.moveaxis(_BASIS_APPLY(mu.reshape(_G * _G, -1)[_EA * _G + _EB]).reshape(6, 6, -1), -1, 0)
+    else:  # hyper_ls
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok[:, None], 1.0 / np.where(ok[:, None], w, 1.0), 0.0)
+        inv[:, 0] = 0.0
+        mpinv = (vec * inv[:, None, :]) @ np.swapaxes(vec, -1, -2)
+        nmat = np.moveaxis(_hyper_ls_matrix(mu, np.ascontiguousarray(np.moveaxis(mpinv, 0, -1))), -1, 0)
+    u = np.array(vec[:, :, 0])
+    reg = ok & (n_null == 0)
+    if reg.any():
+        wr = w[reg]
+        sw = vec[reg] / np.sqrt(wr)[:, None, :]  # M^-1/2 in the eigenbasis
+        with np.errstate(invalid="ignore", over="ignore"):
+            c = np.swapaxes(sw, -1, -2) @ nmat[reg] @ sw
+        cw, cv, cok = safe_eigh(0.5 * (c + np.swapaxes(c, -1, -2)))
+        top = np.argmax(np.abs(np.where(cok[:, None], cw, 0.0)), axis=-1)
+        z = np.take_along_axis(cv, top[:, None, None], axis=-1)[..., 0]
+        u[reg] = normalize(np.einsum("bij,bj->bi", sw, z))
+        ok[reg] &= cok
+    ok &= np.isfinite(u).all(-1)
+    return u, ok
 
 
 def _algebraic_dense(method, mu, mom, nmat):
