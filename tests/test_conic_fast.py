@@ -354,12 +354,17 @@ def test_ragged_groups_by_length(method, monkeypatch):
     assert grouped.status[4] == Status.DEGENERATE
 
 
+@pytest.mark.parametrize("eig_path", [True, False])
 @pytest.mark.parametrize("method", ["ls", "taubin", "hyper_ls"])
-def test_ill_conditioned_arcs_stay_on_the_kernels(method, monkeypatch):
+def test_ill_conditioned_arcs_stay_on_the_kernels(method, eig_path, monkeypatch):
     """Short noisy arcs (30 and 85 degrees, image-like pixel coordinates) make M so ill
     conditioned that the kernel's Cholesky / power iteration gives up on most of them;
     the algebraic methods then solve the same 6 x 6 matrices by eigen-decomposition
-    (no per-point pass on the generic path) and agree with the generic methods."""
+    (no per-point pass on the generic path) and agree with the generic methods.  Both
+    the eigen-decomposition path of small batches (``EIG_BATCH``) and the kernel with its
+    fallback of large ones."""
+    if not eig_path:
+        monkeypatch.setattr(cf, "EIG_BATCH", {})
     rng = np.random.default_rng(5)
     t = rng.uniform(0, 1, (60, 80)) * np.where(np.arange(60) % 2, 0.5, 1.5)[:, None]
     t = t + rng.uniform(0, 2 * np.pi, (60, 1))

@@ -700,3 +700,100 @@ def test_cli_demo_coffee(parser, tmp_path, capsys):
     ref = [e.to_dict() for e in detect_ellipses(pytest.importorskip("skimage.data").coffee())]
     assert np.allclose([e["center"] for e in doc["ellipses"]], [e["center"] for e in ref])
     assert "points" not in doc["ellipses"][0]
+
+
+# ---------------------------------------------------------------------------------------
+# the exact pruning of the ellipse search (slow obvious versions)
+# ---------------------------------------------------------------------------------------
+def _random_ellipses(rng, k):
+    from geomfit.models.conic import ellipse_to_conic
+
+    cen = rng.uniform(100, 500, (k, 2))
+    a = np.exp(rng.uniform(np.log(2), np.log(300), k))
+    b = a * np.exp(rng.uniform(np.log(0.01), 0, k))
+    th = rng.uniform(-np.pi, np.pi, k)
+    return np.stack([ellipse_to_conic(cen[i], (a[i], b[i]), th[i], 600.0) * rng.choice([-1, 1])
+                     for i in range(k)])
+
+
+def test_ring_query_finds_every_point_within_tol():
+    """_RingQuery (grid cells meeting the ring of radii that Sampson distance <= tol
+    allows) returns a superset of the points within ``tol``, on thin and round ellipses."""
+    from geomfit.image import ellipses as E
+    from geomfit.models.conic import ConicType, conic_to_ellipse
+
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(0, 600, (20000, 2))
+    query = E._RingQuery(xy)
+    u = _random_ellipses(rng, 300)
+    c, s, ang, kind = conic_to_ellipse(u, 600.0)
+    found = checked = 0
+    for k in np.flatnonzero(kind == int(ConicType.ELLIPSE)):
+        tol = rng.uniform(0.5, 5.0)
+        d, _ = _conic_eval(u[k][None], xy[None])
+        want = np.flatnonzero(np.abs(d[0]) <= tol)
+        got = query(c[k], s[k], ang[k], tol)
+        assert np.all(np.diff(got) > 0)
+        assert np.setdiff1d(want, got).size == 0
+        found, checked = found + want.size, checked + got.size
+    assert found > 10000 and checked < 0.1 * 300 * xy.shape[0]  # it prunes
+
+
+def test_agreement_pruning_is_exact():
+    """_agreement_near (box and ring pruning) equals the agreement evaluated on every
+    (conic, arc) pair."""
+    from geomfit.image import ellipses as E
+
+    rng = np.random.default_rng(12)
+    u = _random_ellipses(rng, 60)
+    u[:5] = rng.normal(size=(5, 6))  # some conics that are not ellipses
+    sx = rng.uniform(0, 600, (90, 12, 2))
+    from geomfit.models.conic import conic_to_ellipse
+
+    c, s, ang, _ = conic_to_ellipse(u, 600.0)
+    for k in range(60):  # arcs near the ellipses, some noisy, some random
+        i = rng.integers(5, 60)
+        t = rng.uniform(0, 2 * np.pi) + np.linspace(0, rng.uniform(0.05, 2), 12)
+        p = np.stack([s[i, 0] * np.cos(t), s[i, 1] * np.sin(t)], -1) * rng.uniform(0.97, 1.03)
+        rot = np.array([[np.cos(ang[i]), -np.sin(ang[i])], [np.sin(ang[i]), np.cos(ang[i])]])
+        sx[k] = p @ rot.T + c[i] + rng.normal(0, rng.uniform(0, 3), (12, 2))
+    sn = rng.normal(size=sx.shape)
+    sn /= np.linalg.norm(sn, axis=-1, keepdims=True)
+    for tol in (1.0, 2.0, 4.0):
+        fast = E._agreement_near(u, sx, sn, tol, 0.0, 512)
+        ii, aa = np.meshgrid(np.arange(60), np.arange(90), indexing="ij")
+        ii, aa = ii.ravel(), aa.ravel()
+        good = E._on_conic(u[ii].T, sx[aa, :, 0].T, sx[aa, :, 1].T, sn[aa, :, 0].T, sn[aa, :, 1].T, tol, 0.0)
+        slow = good.mean(0).reshape(60, 90)
+        np.testing.assert_array_equal(fast, slow)
+        assert (slow > 0).sum() >= 40
+
+
+def test_on_conic_matches_sampson_distance():
+    from geomfit.image import ellipses as E
+
+    rng = np.random.default_rng(13)
+    u = _random_ellipses(rng, 40)
+    x = rng.uniform(0, 600, (40, 50, 2))
+    n = rng.normal(size=x.shape)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    d, nrm = _conic_eval(u, x)
+    cos = np.abs(np.sum(nrm * n, -1))
+    want = (np.abs(d) <= 3.0) & (cos >= 0.8)
+    got = E._on_conic(u.T, x[..., 0].T, x[..., 1].T, n[..., 0].T, n[..., 1].T, 3.0, 0.8).T
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("max_points", [None, 1, 7, 60, 300])
+def test_padded_matches_loop(max_points):
+    from geomfit.image import ellipses as E
+
+    rng = np.random.default_rng(14)
+    xy = rng.normal(size=(3000, 2))
+    groups = [rng.integers(0, 3000, rng.integers(0, 700)) for _ in range(30)] + [np.zeros(0, dtype=int)]
+    pts, w = E._padded(groups, xy, max_points)
+    for i, g in enumerate(groups):
+        if max_points is not None and g.size > max_points:
+            g = g[np.linspace(0, g.size - 1, max_points).round().astype(int)]
+        np.testing.assert_array_equal(pts[i, : g.size], xy[g])
+        assert np.all(w[i, : g.size] == 1) and np.all(w[i, g.size :] == 0) and np.all(pts[i, g.size :] == 0)

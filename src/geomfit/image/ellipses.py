@@ -168,20 +168,12 @@ def _conic_terms(u: np.ndarray, x: np.ndarray):
     return dist, gx, gy, gn
 
 
-def _conic_eval_cos(u: np.ndarray, x: np.ndarray, n: np.ndarray):
-    """Sampson distances (S, K) of points ``x`` (S, K, 2) to conics ``u`` (S, 6) and the
-    ``|cos|`` of the angle between the conic's normal and the edge normals ``n``."""
-    dist, gx, gy, gn = _conic_terms(u, x)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cosang = np.abs(gx * n[..., 0] + gy * n[..., 1]) / gn
-    return dist, cosang
-
-
 def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: np.ndarray,
               tol: float, cosmin: float) -> np.ndarray:
     """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` of
     their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
-    normal (:func:`_conic_eval_cos`'s test; a vanishing gradient fails).  ``u`` is (6, P)
+    normal (Sampson distance and angle as in :func:`_conic_eval`; a vanishing gradient
+    fails).  ``u`` is (6, P)
     (one conic per column), the points (K, P): the long axis last keeps numpy's inner
     loops long (3x faster than (P, K) with K = 12)."""
     a, b, c, d, e, f = u
@@ -1545,9 +1537,7 @@ def _gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
     """Indices of the edge points within ``tol`` of each conic, direction-consistent; the
     points of an arc count only if at least ``min_arc_fraction`` of that arc qualifies
     (a straight edge touching the ellipse contributes nothing)."""
-    from ..models.conic import conic_to_ellipse
-
-    from ..models.conic import ConicType
+    from ..models.conic import ConicType, conic_to_ellipse
 
     c, s, ang, kind = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
     box = _BoxQuery(ep.xy)
