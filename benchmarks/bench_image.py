@@ -36,9 +36,13 @@ def best_time(fn, repeat: int) -> float:
 
 
 COLD = {
+    # (as ``geomfit detect coffee.png``: the file read by geomfit, not skimage.data, whose
+    # skimage.io imports SciPy)
     "detect coffee": (
-        "import time; t=time.perf_counter(); import skimage.data; from geomfit.image import "
-        "detect_ellipses; e=detect_ellipses(skimage.data.coffee()); print(time.perf_counter()-t)"
+        "import time; t=time.perf_counter(); import importlib.util, os; from geomfit.image import "
+        "detect_ellipses, load_image; f=os.path.join(importlib.util.find_spec('skimage').submodule_"
+        "search_locations[0], 'data', 'coffee.png'); e=detect_ellipses(load_image(f)); "
+        "print(time.perf_counter()-t)"
     ),
     "epipolar motorcycle": (
         "import time; t=time.perf_counter(); import skimage.data; from geomfit.image import "

@@ -797,3 +797,77 @@ def test_padded_matches_loop(max_points):
             g = g[np.linspace(0, g.size - 1, max_points).round().astype(int)]
         np.testing.assert_array_equal(pts[i, : g.size], xy[g])
         assert np.all(w[i, : g.size] == 1) and np.all(w[i, g.size :] == 0) and np.all(pts[i, g.size :] == 0)
+
+
+# ---------------------------------------------------------------------------------------
+# the numpy image operations against SciPy
+# ---------------------------------------------------------------------------------------
+def test_ndi_filters_bitwise_equal_scipy():
+    ndi = pytest.importorskip("scipy.ndimage")
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(21)
+    g = rng.random((37, 53))
+    for sigma in (0.7, 1.5, 2.2, 3.3):
+        for order in ((0, 1), (1, 0), (0, 0)):
+            np.testing.assert_array_equal(_ndi.gaussian_filter(g, sigma, order),
+                                          ndi.gaussian_filter(g, sigma, order=order, mode="nearest"))
+        phi = np.cumsum(rng.normal(size=40))
+        np.testing.assert_array_equal(_ndi.gaussian_filter1d(phi, sigma),
+                                      ndi.gaussian_filter1d(phi, sigma, mode="nearest"))
+    rr = np.concatenate([rng.uniform(-2, 39, 3000), rng.integers(-2, 39, 500).astype(float)])
+    cc = np.concatenate([rng.uniform(-2, 55, 3000), rng.integers(-2, 55, 500).astype(float)])
+    np.testing.assert_array_equal(_ndi.bilinear_nearest(g, rr, cc),
+                                  ndi.map_coordinates(g, [rr, cc], order=1, mode="nearest"))
+    for p in (0.05, 0.3, 0.6):
+        m = rng.random((80, 120)) < p
+        lab, n = _ndi.label8(m)
+        want, nw = ndi.label(m, structure=np.ones((3, 3), dtype=bool))
+        assert n == nw
+        np.testing.assert_array_equal(lab, want)
+    assert _ndi.label8(np.zeros((5, 5), dtype=bool))[1] == 0
+
+
+def test_ndi_graph_and_neighbours_equal_scipy():
+    pytest.importorskip("scipy.sparse")
+    from scipy import sparse
+    from scipy.sparse import csgraph
+    from scipy.spatial import cKDTree
+
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(22)
+    n = 2000
+    perm = rng.permutation(n)
+    i, j = perm[:-1], perm[1:]
+    cut = rng.random(n - 1) < 0.05
+    i, j = i[~cut], j[~cut]
+    adj = sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)).tocsr()
+    adj = adj + adj.T
+    nc, lab = csgraph.connected_components(adj, directed=False)
+    _, mine = np.unique(_ndi.components(n, i, j), return_inverse=True)
+    np.testing.assert_array_equal(mine, lab)
+    deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    seeds = np.array([np.flatnonzero((lab == c) & (deg <= 1))[0] for c in range(nc)])[::2]
+    want = csgraph.dijkstra(adj, directed=False, indices=seeds, unweighted=True, min_only=True)
+    np.testing.assert_array_equal(_ndi.path_order(n, i, j, seeds), want)
+    xy = rng.uniform(0, 100, (1500, 2))
+    q, p = _ndi.pairs_within(xy, 3.0)
+    assert set(zip(q.tolist(), p.tolist())) == set(map(tuple, cKDTree(xy).query_pairs(3.0, output_type="ndarray").tolist()))
+    qs = rng.uniform(-5, 105, (300, 2))
+    q, p = _ndi.pairs_within(xy, 4.5, qs)
+    nb = cKDTree(xy).query_ball_point(qs, 4.5)
+    assert set(zip(q.tolist(), p.tolist())) == {(k, x) for k, row in enumerate(nb) for x in row}
+
+
+def test_detector_imports_no_scipy():
+    """A cold ``geomfit detect FILE`` imports no SciPy (0.5-1 s of imports)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from geomfit.image import detect_ellipses, load_image; "
+            "from geomfit.image.synthetic import random_scene; "
+            "detect_ellipses(random_scene(3).image); "
+            "print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

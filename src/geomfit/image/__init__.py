@@ -3,7 +3,8 @@
 Optional extra ``image`` (``pip install "geomfit[image]"``) = **scikit-image** (chosen over
 OpenCV: pure-Python wheels, the bundled test images ``coffee`` and ``stereo_motorcycle``,
 and ORB / image I/O are all we need).  scikit-image is imported lazily: the ellipse
-detector itself runs on numpy / scipy (arrays in, no extra needed); reading and writing
+detector itself runs on numpy alone (arrays in, no extra needed, and no SciPy import on
+a cold start); reading and writing
 image files and :func:`match_features` / :func:`epipolar_geometry` need the extra and
 raise :class:`MissingExtraError` (an ImportError naming the extra) without it.
 

@@ -44,11 +44,13 @@ def load_image(source) -> np.ndarray:
             raise ImageError(f"{source}: no such file")
         if p.is_dir():
             raise ImageError(f"{source}: is a directory, not an image")
-        skio = require("skimage.io")
+        # imageio, scikit-image's own reader (a dependency of the extra): importing
+        # skimage.io would import SciPy (skimage.color), 0.5-1 s of a cold start
+        iio = require("imageio.v3")
         try:
             with warnings.catch_warnings():  # imageio tries (deprecated) plugins in turn
                 warnings.simplefilter("ignore")
-                arr = np.asarray(skio.imread(str(p)))
+                arr = np.asarray(iio.imread(str(p)))
         except Exception as exc:  # noqa: BLE001 - every reader failure means "not an image"
             raise ImageError(f"{source}: not a readable image ({type(exc).__name__}: {exc})") from None
         if arr.dtype == object or arr.ndim == 0:

@@ -34,7 +34,7 @@ PALETTE = np.array(
 
 def write_png(path, rgb: np.ndarray) -> Path:
     """Write an (H, W, 3) float [0, 1] or uint8 image as PNG; returns the path."""
-    skio = require("skimage.io")
+    iio = require("imageio.v3")  # (scikit-image's writer; skimage.io would import SciPy)
     p = Path(path)
     if p.parent and not p.parent.exists():
         raise ImageError(f"{path}: directory {p.parent} does not exist")
@@ -42,7 +42,7 @@ def write_png(path, rgb: np.ndarray) -> Path:
     if a.dtype != np.uint8:
         a = (np.clip(a, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
     try:
-        skio.imsave(str(p), a, check_contrast=False)
+        iio.imwrite(str(p), a)
     except Exception as exc:  # noqa: BLE001 - report any writer failure to the user
         raise ImageError(f"{path}: could not write PNG ({type(exc).__name__}: {exc})") from None
     return p

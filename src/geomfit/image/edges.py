@@ -1,4 +1,5 @@
-"""Sub-pixel edges, edge chains and smooth arcs (numpy / scipy; per-pixel work vectorized).
+"""Sub-pixel edges, edge chains and smooth arcs (numpy only, see :mod:`._ndi`; per-pixel
+work vectorized).
 
 Pipeline (used by :func:`geomfit.image.detect_ellipses`):
 
@@ -8,7 +9,7 @@ Pipeline (used by :func:`geomfit.image.detect_ellipses`):
 2. :func:`edge_chains`: 8-neighbour links between edge pixels whose gradient directions
    agree; diagonal links that short-cut an L-corner are dropped, junction pixels (three or
    more links) are cut out, loops are opened, and each chain is ordered along the curve
-   (one multi-source shortest-path call for all chains).
+   (one breadth-first search of all chains at once).
 3. :func:`split_arcs`: chains are cut at corners (curvature of the edge normal above
    ``1 / min_radius``) and where the normal stops turning one way (inflections, direction
    reversals: a drop of more than ``max_reversal`` below the running extreme).  Each arc is
@@ -22,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, sparse
-from scipy.sparse import csgraph
+
+from . import _ndi
 
 __all__ = ["EdgePoints", "noise_level", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
@@ -63,8 +64,8 @@ class EdgePoints:
 def gradient(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """Gaussian-derivative gradient ``(gx, gy)`` (d/dx along columns, d/dy along rows)."""
     g = np.asarray(gray, dtype=float)
-    gx = ndimage.gaussian_filter(g, sigma, order=(0, 1), mode="nearest")
-    gy = ndimage.gaussian_filter(g, sigma, order=(1, 0), mode="nearest")
+    gx = _ndi.gaussian_filter(g, sigma, (0, 1))
+    gy = _ndi.gaussian_filter(g, sigma, (1, 0))
     return gx, gy
 
 
@@ -145,14 +146,14 @@ def edge_points(
     m0 = mag[r, c]
     nx, ny = gx[r, c] / m0, gy[r, c] / m0
     # gradient magnitude one pixel forward / backward along the gradient (bilinear)
-    mp = ndimage.map_coordinates(mag, [r + ny, c + nx], order=1, mode="nearest")
-    mm = ndimage.map_coordinates(mag, [r - ny, c - nx], order=1, mode="nearest")
+    mp = _ndi.bilinear_nearest(mag, r + ny, c + nx)
+    mm = _ndi.bilinear_nearest(mag, r - ny, c - nx)
     keep = (m0 >= mp) & (m0 > mm)
     r, c, m0, nx, ny, mp, mm = (a[keep] for a in (r, c, m0, nx, ny, mp, mm))
     # hysteresis: 8-connected groups of surviving pixels that reach `high`
     nms = np.zeros((h, w), dtype=bool)
     nms[r, c] = True
-    lab, nlab = ndimage.label(nms, structure=np.ones((3, 3), dtype=bool))
+    lab, nlab = _ndi.label8(nms)
     if nlab == 0:
         return empty
     lr = lab[r, c]
@@ -229,10 +230,9 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
     junction = deg >= 3
     ok = ~junction[i] & ~junction[j]
     i, j = i[ok], j[ok]
-    adj = sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(m, m)).tocsr()
-    adj = adj + adj.T
-    ncomp, lab = csgraph.connected_components(adj, directed=False)
-    deg = np.asarray(adj.sum(axis=1)).ravel().astype(int)
+    _, lab = np.unique(_ndi.components(m, i, j), return_inverse=True)  # numbered by first node
+    ncomp = int(lab.max(initial=-1)) + 1
+    deg = np.bincount(i, minlength=m) + np.bincount(j, minlength=m)
     # seed of each component: an end (degree 1) if it has one, else its first node (a loop)
     order = np.lexsort((deg != 1, lab))  # per component: degree-1 nodes first
     first = np.ones(order.size, dtype=bool)
@@ -251,12 +251,10 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
         _, firsts = np.unique(owner[hit_idx], return_index=True)
         cut[hit_idx[firsts]] = True
         i, j = i[~cut], j[~cut]
-        adj = sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(m, m)).tocsr()
-        adj = adj + adj.T
     big = seeds[comp_size[lab[seeds]] >= min_length]
     if big.size == 0:
         return []
-    dist = csgraph.dijkstra(adj, directed=False, indices=big, unweighted=True, min_only=True)
+    dist = _ndi.path_order(m, i, j, big)
     sel = np.isfinite(dist) & (comp_size[lab] >= min_length)
     nodes = np.flatnonzero(sel)
     key = np.lexsort((dist[nodes], lab[nodes]))
@@ -330,8 +328,6 @@ def join_chains(
     list of (n,) int arrays
         The joined, ordered chains.
     """
-    from scipy.spatial import cKDTree
-
     nc = len(chains)
     if nc < 2:
         return [ch for ch in chains if ch.size >= min_length]
@@ -344,10 +340,9 @@ def join_chains(
         pos[2 * c], pos[2 * c + 1] = xy[0], xy[-1]
         tan[2 * c], tan[2 * c + 1] = _end_tangent(xy[::-1], tangent_points), _end_tangent(xy, tangent_points)
         nrm[2 * c], nrm[2 * c + 1] = ep.normal[ch[0]], ep.normal[ch[-1]]
-    pairs = cKDTree(pos).query_pairs(max_gap, output_type="ndarray")
-    if pairs.size == 0:
+    p, q = _ndi.pairs_within(pos, max_gap)
+    if p.size == 0:
         return [ch for ch in chains if ch.size >= min_length]
-    p, q = pairs[:, 0], pairs[:, 1]
     cosmax = np.cos(max_angle)
     g = pos[q] - pos[p]
     dist = np.hypot(g[:, 0], g[:, 1])
@@ -512,7 +507,7 @@ def split_arcs(
             sphi = ep.grad_noise / max(float(np.median(ep.strength[ch])), 1e-12)
             if REVERSAL_NSIG * sphi > max_reversal:
                 if PHI_SMOOTH > 0:
-                    phi = ndimage.gaussian_filter1d(phi, PHI_SMOOTH, mode="nearest")
+                    phi = _ndi.gaussian_filter1d(phi, PHI_SMOOTH)
                 rev = max(max_reversal, REVERSAL_NSIG * PHI_FACTOR * sphi)
         for a, b in _split_one(phi, s, min_radius, max_reversal, window, min_points, rev):
             out.append(ch[a:b])

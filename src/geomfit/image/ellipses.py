@@ -937,21 +937,20 @@ def _polarity(u: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> int:
     return int(np.sign(np.median(c))) if np.isfinite(c).all() and c.size else 0
 
 
-def _interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, tree, radius: float) -> np.ndarray:
+def _interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float) -> np.ndarray:
     """(K,) bool: which points ``pts`` (K, 2) of the ellipse ``u`` (6,) have a foreign edge
     pixel (one more than ``FOREIGN_DIST`` px off the ellipse) within ``radius``: the
     smoothing of the edge detector mixes the two edges' gradients, which pulls the point
     off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away)."""
-    nb = tree.query_ball_point(pts, radius, return_sorted=False)
-    cnt = np.fromiter((len(x) for x in nb), dtype=int, count=len(nb))
-    if cnt.sum() == 0:
+    from ._ndi import pairs_within
+
+    owner, idx = pairs_within(ep.xy, radius, pts)
+    if idx.size == 0:
         return np.zeros(len(pts), dtype=bool)
-    idx = np.concatenate([np.asarray(x, dtype=int) for x in nb])
     uniq, inv = np.unique(idx, return_inverse=True)
     d, _ = _conic_eval(u[None], ep.xy[uniq])
     with np.errstate(invalid="ignore"):
         foreign = ~(np.abs(d[0]) <= FOREIGN_DIST)
-    owner = np.repeat(np.arange(len(pts)), cnt)
     return np.bincount(owner, weights=foreign[inv], minlength=len(pts)) > 0
 
 
@@ -967,11 +966,7 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
     out: list = [None] * len(fits)
     if TRIM_NSIG <= 0 or not fits:
         return out
-    tree = None
-    if INTERFERENCE_SIGMAS > 0 and len(ep):
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(ep.xy)
+    interference = INTERFERENCE_SIGMAS > 0 and len(ep) > 0
     groups, which = [], []
     for k, (fk, _, g) in enumerate(fits):
         r = np.abs(np.asarray(fk.residuals)[: g.size])
@@ -981,8 +976,8 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
         keep = r <= lim
         if keep.sum() < max(6, TRIM_KEEP * g.size):
             keep = np.ones(g.size, dtype=bool)  # too many outliers to trim them
-        if tree is not None:
-            clean = keep & ~_interfered(np.asarray(fk.u), ep.xy[g], ep, tree, INTERFERENCE_SIGMAS * sigma)
+        if interference:
+            clean = keep & ~_interfered(np.asarray(fk.u), ep.xy[g], ep, INTERFERENCE_SIGMAS * sigma)
             if not clean.all() and clean.sum() >= max(6, INTERFERENCE_KEEP * g.size):
                 okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
                 if okv[0] and _support(cen[0], semi[0], ang[0], ep.xy[g[clean]]) >= INTERFERENCE_KEEP * (
