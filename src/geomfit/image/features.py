@@ -91,8 +91,12 @@ class EpipolarResult:
 
 
 #: ORB settings (scikit-image): 5 pyramid levels of scale 1.2 (instead of 8: ~25% faster,
-#: same accuracy on the Middlebury pair) and a FAST threshold of 0.05
-ORB_OPTIONS = {"n_scales": 5, "fast_threshold": 0.05}
+#: same accuracy on the Middlebury pair) and a FAST threshold of 0.08, OpenCV's default
+#: (20 / 255) and scikit-image's; with 0.05, scikit-image's ``corner_peaks`` (a Python
+#: loop over the FAST candidates) was half of the ORB time (motorcycle pair, same runs:
+#: 2.9 -> 2.1 s warm; 456 -> 461 inliers, median disparity error 0.37 -> 0.39 px,
+#: epipolar lines 0.46 -> 0.57 px off horizontal at worst)
+ORB_OPTIONS = {"n_scales": 5, "fast_threshold": 0.08}
 
 
 def _orb(gray: np.ndarray, n_keypoints: int):
