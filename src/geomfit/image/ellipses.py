@@ -173,9 +173,8 @@ def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny:
     """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` of
     their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
     normal (Sampson distance and angle as in :func:`_conic_eval`; a vanishing gradient
-    fails).  ``u`` is (6, P)
-    (one conic per column), the points (K, P): the long axis last keeps numpy's inner
-    loops long (3x faster than (P, K) with K = 12)."""
+    fails).  ``u`` is (6, P), one conic per column, and the points (K, P): the long axis
+    last keeps numpy's inner loops long (3x faster than (P, K) with K = 12)."""
     a, b, c, d, e, f = u
     fd, fe = F0 * d, F0 * e
     gx = a * px + b * py + fd
@@ -224,7 +223,6 @@ class _RingQuery:
     def __init__(self, xy: np.ndarray, cell: float = 12.0):
         self.cell = float(cell)
         lo = xy.min(0) if len(xy) else np.zeros(2)
-        self.lo = lo
         ij = np.floor((xy - lo) / self.cell).astype(np.int64) if len(xy) else np.zeros((0, 2), np.int64)
         self.nx = int(ij[:, 0].max(initial=0)) + 1
         self.ny = int(ij[:, 1].max(initial=0)) + 1
