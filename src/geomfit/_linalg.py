@@ -243,15 +243,21 @@ def gen_eig_max(
     return np.where(okall[..., None], v, np.nan), okall
 
 
-def _gen_eig_max_exact(nmat: np.ndarray, mmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact path of :func:`gen_eig_max` for a flat stack ``(m, n, n)``."""
-    n = mmat.shape[-1]
-    w, vec, ok = safe_eigh(mmat)
+def null_directions(w: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(..., n) bool: the eigenvalues ``w`` (of :func:`safe_eigh`, valid where ``ok``) of
+    a positive semidefinite matrix that are zero to working precision (at most
+    ``64 n eps`` times the largest)."""
+    n = w.shape[-1]
     scale = np.where(ok, np.max(np.abs(w), axis=-1, initial=0.0), 1.0)
     scale = np.where(scale > 0, scale, 1.0)
-    null_tol = 64 * n * _EPS * scale
-    is_null = w <= null_tol[..., None]
-    n_null = np.sum(is_null, axis=-1)
+    return w <= (64 * n * _EPS * scale)[..., None]
+
+
+def _gen_eig_max_exact(nmat: np.ndarray, mmat: np.ndarray, eig=None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact path of :func:`gen_eig_max` for a flat stack ``(m, n, n)`` (``eig``: the
+    caller's ``safe_eigh(mmat)``, when it has it)."""
+    w, vec, ok = safe_eigh(mmat) if eig is None else eig
+    n_null = np.sum(null_directions(w, ok), axis=-1)
     out = np.full(w.shape, np.nan)
     # exactly one null direction: that is the solution (mu = inf)
     one = ok & (n_null == 1)

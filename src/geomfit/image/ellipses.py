@@ -214,6 +214,13 @@ def _ring_bounds(b, tol):
     return np.sqrt(1 + t * t) - t, np.sqrt(1 + t * t) + t
 
 
+def _elliptical_radius(dx, dy, ct, st, a, c):
+    """Elliptical radius (1 on the ellipse) of the offsets ``(dx, dy)`` from the centre of
+    an ellipse of semi-axes ``a`` along the direction ``(ct, st)`` and ``c`` across it
+    (arguments broadcast)."""
+    return np.hypot((ct * dx + st * dy) / a, (ct * dy - st * dx) / c)
+
+
 class _RingQuery:
     """Indices (ascending) of the points ``xy`` (M, 2) that can lie within Sampson distance
     ``tol`` of an ellipse: those in the grid cells that meet the ring of
@@ -242,7 +249,7 @@ class _RingQuery:
         r_lo, r_hi = _ring_bounds(b, tol)
         ct, st = np.cos(angle), np.sin(angle)
         dx, dy = self.cx - center[0], self.cy - center[1]
-        r = np.hypot((ct * dx + st * dy) / a, (ct * dy - st * dx) / c)
+        r = _elliptical_radius(dx, dy, ct, st, a, c)
         slack = self.half / b
         hit = self.cells[(r - slack <= r_hi) & (r + slack >= r_lo)]
         if hit.size == 0:
@@ -394,9 +401,8 @@ def _agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, c
         ca, sa = np.cos(ang), np.sin(ang)
         dx = m[None, :, 0] - cc[:, 0, None]
         dy = m[None, :, 1] - cc[:, 1, None]
-        ax = np.where(ell, semi[:, 0], 1.0)[:, None]
-        cx_ = np.where(ell, semi[:, 1], 1.0)[:, None]
-        r = np.hypot((ca[:, None] * dx + sa[:, None] * dy) / ax, (ca[:, None] * dy - sa[:, None] * dx) / cx_)
+        r = _elliptical_radius(dx, dy, ca[:, None], sa[:, None], np.where(ell, semi[:, 0], 1.0)[:, None],
+                               np.where(ell, semi[:, 1], 1.0)[:, None])
         slack = rho[None, :] / bs[:, None]
         ring = (r - slack <= r_hi[:, None]) & (r + slack >= r_lo[:, None])
         near &= ring | ~ell[:, None]

@@ -447,18 +447,11 @@ def _algebraic_eig(method: str, mu: np.ndarray, mom: np.ndarray, metric: np.ndar
     (the caller's generic path) where ``M`` has more than one null direction or its
     second eigenvalue vanishes (HyperLS's ``M^-_5`` undefined).  Returns ``u`` (B, 6),
     ``ok`` (B,)."""
-    from .._linalg import _EPS, normalize, safe_eigh
+    from .._linalg import _gen_eig_max_exact, null_directions, safe_eigh, sym
 
-    n = mom.shape[0]
-    m = np.moveaxis(mom, -1, 0)
-    m = 0.5 * (m + np.swapaxes(m, -1, -2))
+    m = sym(np.moveaxis(mom, -1, 0))
     w, vec, ok = safe_eigh(m)
-    with np.errstate(invalid="ignore"):
-        scale = np.where(ok, np.abs(w).max(-1, initial=0.0), 1.0)
-        null_tol = 64 * n * _EPS * np.where(scale > 0, scale, 1.0)
-        is_null = w <= null_tol[:, None]
-    n_null = is_null.sum(-1)
-    ok &= (n_null <= 1) & (scale > 0)
+    ok &= np.sum(null_directions(w, ok), axis=-1) <= 1
     if method == "ls" and metric is None:
         return np.ascontiguousarray(vec[:, :, 0]), ok
     if method == "ls":
@@ -471,20 +464,8 @@ def _algebraic_eig(method: str, mu: np.ndarray, mom: np.ndarray, metric: np.ndar
         inv[:, 0] = 0.0
         mpinv = (vec * inv[:, None, :]) @ np.swapaxes(vec, -1, -2)
         nmat = np.moveaxis(_hyper_ls_matrix(mu, np.ascontiguousarray(np.moveaxis(mpinv, 0, -1))), -1, 0)
-    u = np.array(vec[:, :, 0])
-    reg = ok & (n_null == 0)
-    if reg.any():
-        wr = w[reg]
-        sw = vec[reg] / np.sqrt(wr)[:, None, :]  # M^-1/2 in the eigenbasis
-        with np.errstate(invalid="ignore", over="ignore"):
-            c = np.swapaxes(sw, -1, -2) @ nmat[reg] @ sw
-        cw, cv, cok = safe_eigh(0.5 * (c + np.swapaxes(c, -1, -2)))
-        top = np.argmax(np.abs(np.where(cok[:, None], cw, 0.0)), axis=-1)
-        z = np.take_along_axis(cv, top[:, None, None], axis=-1)[..., 0]
-        u[reg] = normalize(np.einsum("bij,bj->bi", sw, z))
-        ok[reg] &= cok
-    ok &= np.isfinite(u).all(-1)
-    return u, ok
+    u, oku = _gen_eig_max_exact(nmat, m, (w, vec, ok))
+    return u, ok & oku
 
 
 def _algebraic_dense(method, mu, mom, nmat):
