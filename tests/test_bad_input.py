@@ -5,6 +5,7 @@ batch are unaffected.  A hypothesis property test feeds random shapes and values
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 
@@ -437,6 +438,90 @@ def test_extreme_magnitudes_documented_outcome(name, case):
         res.normalized_cov  # noqa: B018
         res.cov  # noqa: B018
         res.to_dict()
+
+
+WEIGHT_SCALES = [2.0**900, 1e300, 1e-300, 2.0**-1000]
+
+
+def _sigma_scaled(ref, w, c):
+    """``sigma`` of ``ref`` (weights ``w``, cost ``ref.cost``) had its weights been
+    ``c w`` (NaN without degrees of freedom)."""
+    dof = c * np.sum(w, axis=-1) - ref.model.dof
+    with np.errstate(invalid="ignore"):
+        return np.where(dof > 0, np.sqrt(c * ref.cost / dof), np.nan)
+
+
+@method_param
+def test_extreme_weight_scale_is_a_unit_change(name):
+    """Weights count points (an integer weight k = the point repeated k times).  Scaling
+    them all by ``c`` multiplies the cost by ``c`` and the normalized covariance by
+    ``1/c`` and gives ``sigma^2 = c J / (c sum w - dof)``; ``u`` changes only through the
+    O(1/N) terms of HyperLS and hyper-renormalization, which are below rounding once
+    ``c`` is beyond 2^+-60.  So ``c`` = 1e300 or 1e-300, where the moment sums would
+    overflow or underflow (fitted at a power-of-two scale), must agree with ``c = 2^+-60``
+    (no rescaling), on the generic path and on the kernels' batch of 120 problems."""
+    rng = np.random.default_rng(3)
+    pts = np.stack([good_points(seed=40 + k) for k in range(120)])
+    w = rng.uniform(0.5, 2.0, pts.shape[:-1])
+    for batch in (pts[:1], pts):
+        wb = w[: len(batch)]
+        for c in WEIGHT_SCALES:
+            c0 = 2.0**60 if c > 1 else 2.0**-60
+            ref = quiet_fit(batch, name, weights=wb * c0, errors="nan")
+            assert ref.ok.all()
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", RuntimeWarning)
+                res = quiet_fit(batch, name, weights=wb * c, errors="nan")
+            np.testing.assert_array_equal(res.status, ref.status)
+            assert same_up_to_sign(res.u, ref.u).max() < 1e-9, (name, c)
+            np.testing.assert_allclose(res.cost / c, ref.cost / c0, rtol=1e-6)
+            one = dataclasses.replace(ref, cost=ref.cost / c0)
+            np.testing.assert_allclose(res.sigma, _sigma_scaled(one, wb, c), rtol=1e-6)
+            nc = ref.normalized_cov * c0
+            np.testing.assert_allclose(res.normalized_cov * c, nc, rtol=1e-5,
+                                       atol=1e-8 * np.abs(nc).max())
+
+
+def test_extreme_weight_scale_hyperaccurate_and_fundamental():
+    """The same for the hyperaccurate correction (which takes ``sigma`` from the counted
+    points), the KCR bound and the fundamental matrix."""
+    from geomfit.synth.scenes import two_planes_scene
+
+    pts = good_points(seed=5)
+    w = np.random.default_rng(4).uniform(0.5, 2.0, 20)
+    for c in WEIGHT_SCALES:
+        c0 = 2.0**60 if c > 1 else 2.0**-60
+        ref = quiet_fit(pts, "fns", weights=w * c0, hyperaccurate=True)
+        res = quiet_fit(pts, "fns", weights=w * c, hyperaccurate=True)
+        assert same_up_to_sign(res.u, ref.u).max() < 1e-9
+        assert res.cost / c == pytest.approx(ref.cost / c0, rel=1e-6)
+        one = dataclasses.replace(ref, cost=ref.cost / c0)
+        np.testing.assert_allclose(res.sigma, _sigma_scaled(one, w, c), rtol=1e-6)
+    from geomfit.bounds import kcr_covariance
+    from geomfit.models import ConicModel
+
+    u_true = quiet_fit(pts, "fns").u
+    kref = kcr_covariance(ConicModel(), pts, u_true, 1.0, weights=w)
+    for c in WEIGHT_SCALES:
+        k = kcr_covariance(ConicModel(), pts, u_true, 1.0, weights=w * c)
+        np.testing.assert_allclose(k * c, kref, rtol=1e-9, atol=1e-12 * np.abs(kref).max())
+    x1, x2 = two_planes_scene().noisy(0.5, rng=3)
+    wf = np.random.default_rng(5).uniform(0.5, 2.0, x1.shape[:-1])
+    for method in ("efns", "fns", "hyper_ls"):  # (fns, hyper_ls: rank by SVD afterwards)
+        for c in WEIGHT_SCALES:
+            c0 = 2.0**60 if c > 1 else 2.0**-60
+            ref = geomfit.fit_fundamental(x1, x2, method, weights=wf * c0)
+            res = geomfit.fit_fundamental(x1, x2, method, weights=wf * c)
+            assert res.ok, (method, c)
+            assert same_up_to_sign(res.u, ref.u).max() < 1e-9
+            assert res.cost / c == pytest.approx(ref.cost / c0, rel=1e-6)
+            one = dataclasses.replace(ref, cost=ref.cost / c0)
+            np.testing.assert_allclose(res.sigma, _sigma_scaled(one, wf, c), rtol=1e-6)
+            nc = ref.normalized_cov * c0
+            np.testing.assert_allclose(res.normalized_cov * c, nc, rtol=1e-5,
+                                       atol=1e-8 * np.abs(nc).max())
+            assert res._extra["homography_cost"] / c == pytest.approx(
+                ref._extra["homography_cost"] / c0, rel=1e-6)
 
 
 def test_far_from_origin_but_well_posed_is_not_degenerate():

@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InvalidParameterError, ShapeError
 
-__all__ = ["as_points", "as_correspondences", "as_weights", "as_point_cov", "check_errors_mode", "check_tol"]
+__all__ = ["as_points", "as_correspondences", "as_weights", "rescale_weights", "as_point_cov", "check_errors_mode", "check_tol"]
 
 ERRORS_MODES = ("raise", "warn", "nan")
 
@@ -62,6 +62,32 @@ def as_weights(w, shape: tuple[int, ...]) -> np.ndarray:
     if np.any(out < 0):
         raise InvalidParameterError("weights must be non-negative (0 marks padding)")
     return np.array(out)
+
+
+#: weights whose largest value per problem lies outside [2^-WEIGHT_EXP, 2^WEIGHT_EXP] are
+#: rescaled by a power of two before fitting (:func:`rescale_weights`)
+WEIGHT_EXP = 64
+
+
+def rescale_weights(w: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Bring each problem's weights (P, N), finite and >= 0, to a largest value in [1, 2).
+
+    Only problems whose largest weight lies outside ``[2^-64, 2^64]`` are changed, by an
+    exact power of two ``f`` (``w = f w_scaled``), so that ordinary weights give bitwise
+    the same fits as before and weights like 1e300 or 1e-300 do not overflow or underflow
+    the moment sums.  The fitted ``u`` does not depend on the weights' overall scale; the
+    cost scales by ``f`` and the normalized covariance by ``1/f`` (weights count as
+    multiplicities: ``sigma^2 = J / (sum w - dof)``).  Returns the weights and ``f`` (P,),
+    or ``None`` for ``f`` where no problem needed it.
+    """
+    wmax = np.max(w, axis=-1, initial=0.0)
+    with np.errstate(divide="ignore"):
+        e = np.frexp(wmax)[1] - 1  # wmax = m 2^e, m in [1, 2)
+    need = (wmax > 0) & (np.abs(e) > WEIGHT_EXP)
+    if not need.any():
+        return w, None
+    f = np.ldexp(1.0, np.where(need, e, 0))
+    return np.ldexp(w, -np.where(need, e, 0)[:, None]), f
 
 
 def as_point_cov(cov, shape: tuple[int, ...], d: int) -> np.ndarray:

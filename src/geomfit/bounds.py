@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._linalg import normalize
-from ._validation import as_point_cov, as_points, as_weights
+from ._validation import as_point_cov, as_points, as_weights, rescale_weights
 from .errors import ShapeError
 
 __all__ = ["kcr_covariance", "kcr_rms"]
@@ -50,8 +50,11 @@ def kcr_covariance(model, data_true, u_true, sigma: float = 1.0, *, cov=None, we
     c = None
     if cov is not None:
         c = as_point_cov(cov, bshape + (npts,), model.point_dim).reshape(p, npts, model.point_dim, model.point_dim)
+    w, wfac = rescale_weights(w)  # (weights like 1e300: NaN and inf stay as they are)
     prob = build_problem(model, xf, w, c)
     out = sigma**2 * _normalized_cov(prob, uf, model.dof)
+    if wfac is not None:
+        out = out / wfac[:, None, None]
     return out.reshape(bshape + (model.n, model.n))
 
 

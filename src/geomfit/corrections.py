@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from ._linalg import normalize, pinv_rank, safe_solve, sym
-from ._validation import as_point_cov, as_points, as_weights
+from ._validation import as_point_cov, as_points, as_weights, rescale_weights
 from .errors import InvalidParameterError, ShapeError
 
 __all__ = ["hyperaccurate_correction", "hyperaccurate_delta", "HYPERACCURATE_METHODS"]
@@ -36,13 +36,19 @@ def hyperaccurate_delta(problem, u: np.ndarray) -> np.ndarray:
     mm = np.where(np.isfinite(mm), mm, 0.0)
     w = problem.w
     jcost = np.einsum("pi,pij,pj->p", u, m, u)
-    dof = problem.wsum - (n - 1)
+    # (weights rescaled by a power of two, ``w_user = wscale w``, for extreme weights:
+    # sigma_hat^2 = J / (sum w - (n - 1)) with both in units of wscale)
+    dof = problem.wsum - (n - 1) / problem.wscale
     with np.errstate(divide="ignore", invalid="ignore"):
         s2 = np.where(dof > 0, jcost / dof, np.nan)
     v0u = problem.vapply(np.broadcast_to(u[:, None, :], problem.xi.shape))  # V0_a u
     y = np.einsum("pij,pnj->pni", mm, v0u)  # M^- V0_a u
     c1 = np.sum(problem.xi * y, axis=-1)  # (xi_a, M^- V0_a u)
     eu = np.einsum("pni,pi->pn", problem.e, u)  # (e_a, u)
+    if np.ndim(problem.wscale):
+        # the first sum is the O(1/N) term, wscale times smaller for weights that count
+        # points (below 1 no rescaled problem has degrees of freedom: s2 is NaN)
+        c1 = c1 / np.maximum(problem.wscale, 1.0)[:, None]
     coef = w * (wt * wt * c1 - wt * eu)
     vec = np.einsum("pn,pni->pi", coef, problem.xi)
     return s2[:, None] * np.einsum("pij,pj->pi", mm, vec)
@@ -107,6 +113,8 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
     u_out = np.array(uf, copy=True)
     cost = np.array(np.asarray(fit.cost, dtype=float).reshape(pts), copy=True)
     resid = np.array(np.asarray(fit.residuals, dtype=float).reshape(pts, npts), copy=True)
+    w = np.where(np.isfinite(w), w, 0.0)
+    w, wfac = rescale_weights(w)  # (as in fit: weights like 1e300 at a power-of-two scale)
     if good.size:
         xg, wg = xf[good], w[good]
         fin = np.isfinite(xg).all(axis=-1)
@@ -115,6 +123,8 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
         cg = None if covf is None else covf[good]
         xn, kmat, scale = model.similarity_normalize(xg, wg)
         prob = build_problem(model, xn, wg, cg)
+        if wfac is not None:
+            prob.wscale = wfac[good]
         un, _ = safe_solve(kmat, uf[good][..., None])
         un = normalize(un[..., 0])
         ut = normalize(un - hyperaccurate_delta(prob, un))
@@ -123,6 +133,7 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
         okc = np.isfinite(ug).all(axis=-1)
         u_out[good] = np.where(okc[:, None], ug, uf[good])
         sc = np.asarray(scale, dtype=float).reshape(good.size, -1)[:, 0]
+        jc = jc if wfac is None else jc * wfac[good]
         cost[good] = np.where(okc, jc * sc**2, cost[good])
         rg = np.where(fin, s_dist * sc[:, None], np.nan)
         resid[good] = np.where(okc[:, None], rg, resid[good])
@@ -135,8 +146,12 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
             dn = _denormalize_extra({"x_hat": xh_n}, xg, xn, wg, cg, scale)
             new_points = (dn["x_hat"], dn["reprojection_error"])
     dof_n = np.sum(w, axis=-1) - model.dof
+    cost_s = cost
+    if wfac is not None:  # sigma from the cost and sum w - dof both in units of wfac
+        dof_n = np.sum(w, axis=-1) - model.dof / wfac
+        cost_s = cost / wfac
     with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
+        sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost_s, 0, None) / dof_n), np.nan)
     extra = dict(fit._extra)
     if good.size and isinstance(fit._extra.get("x_hat"), np.ndarray):
         xh_all = np.array(np.asarray(fit._extra["x_hat"], dtype=float).reshape(pts, npts, d))

@@ -18,6 +18,7 @@ from ._validation import (
     check_tol,
     pad_ragged,
     ragged_sets,
+    rescale_weights,
 )
 from .errors import (
     ConvergenceWarning,
@@ -137,7 +138,12 @@ def fit(
         A key of :data:`geomfit.METHODS`.
     weights : array_like, (..., N), optional
         Non-negative point weights; 0 removes a point (padding; the point may then
-        be NaN).
+        be NaN).  Weights count points: an integer weight ``k`` is the point repeated
+        ``k`` times, ``sum w`` is the number of points in ``sigma``'s degrees of freedom
+        and in the O(1/N) terms of HyperLS, hyper-renormalization and the hyperaccurate
+        correction; scaling all weights by ``c`` scales ``cost`` by ``c`` and the
+        covariance by ``1/c``.  Any finite scale works (1e300, 1e-300: fitted at a
+        power-of-two scale, :func:`geomfit._validation.rescale_weights`).
     cov : array_like, (d, d) or (..., N, d, d), optional
         Normalized point covariances ``V0[x_a]`` (default identity).
     tol, max_iter : float, int
@@ -236,8 +242,12 @@ def fit(
     # padding may hold anything: make it finite
     if not all_finite:
         xf[~finite] = 0.0
+    wfac = None
     if not unit_weights:
         wf = np.where(np.isfinite(wf), wf, 0.0)
+        # (weights like 1e300: fitted at a power-of-two scale, cost and covariance scaled
+        # back below)
+        wf, wfac = rescale_weights(wf)
     if covf is not None:
         covf = np.where(np.isfinite(covf), covf, np.eye(d))
 
@@ -249,10 +259,14 @@ def fit(
     cov_parts: list = []
     extra_parts: list = []
     if good.size and _fast_eligible(model, spec, covf, u0a, normalize_data, options, good.size):
-        good = _run_fast(
-            model, spec, xf, wf, finite, good, tol, max_iter, options,
+        # (problems with rescaled weights take the generic path: the O(1/N) terms of
+        # HyperLS count points, Problem.wscale)
+        scaled = np.zeros(good.size, dtype=bool) if wfac is None else wfac[good] != 1.0
+        rest = _run_fast(
+            model, spec, xf, wf, finite, good[~scaled], tol, max_iter, options,
             u, status, n_iter, cost, resid, cov_parts, unit_weights,
-        )
+        ) if (~scaled).any() else good[:0]
+        good = np.sort(np.concatenate([rest, good[scaled]]))
     # the batch is processed in chunks of about CHUNK_POINTS points, so that memory stays
     # bounded for huge batches and one chunk's temporaries stay in cache (5,000 problems
     # of 100 points: 24-30% faster for HyperLS and FNS with the other core busy, about
@@ -268,6 +282,8 @@ def fit(
         else:
             xn, kmat, scale = xg, np.broadcast_to(np.eye(n), (gi.size, n, n)), np.ones(gi.size)
         prob = build_problem(model, xn, wg, cg)
+        if wfac is not None:
+            prob.wscale = wfac[gi]
         if do_norm and spec.metric_aware:
             prob.metric = np.swapaxes(kmat, -1, -2) @ kmat
         u0g = None
@@ -310,10 +326,15 @@ def fit(
 
     if unit_weights:
         dof_n = np.full(pts, float(npts - model.dof))
-    else:
+    elif wfac is None:
         dof_n = np.sum(wf, axis=-1) - model.dof  # (wf was made finite above)
+    else:  # sum w - dof and the cost both in units of wfac
+        dof_n = np.sum(wf, axis=-1) - model.dof / wfac
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
+    if wfac is not None:
+        with np.errstate(over="ignore"):
+            cost = cost * wfac
 
     @_QUIET_FP
     def cov_fn():
@@ -327,6 +348,8 @@ def fit(
             co = jac @ c @ np.swapaxes(jac, -1, -2) / scale[:, None, None] ** 2
             co[failed] = np.nan
             out_cov[good_idx] = co
+        if wfac is not None:
+            out_cov /= wfac[:, None, None]
         return out_cov.reshape(bshape + (n, n))
 
     cls = ConicFit if isinstance(model, ConicModel) else FitResult

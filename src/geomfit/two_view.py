@@ -52,7 +52,8 @@ def fit_fundamental(
     f0 : float, default 600
         Scale constant of Kanatani's convention.
     weights : array_like, (..., N), optional
-        Point weights (0 removes a correspondence).
+        Point weights (0 removes a correspondence); they count correspondences, as
+        in :func:`geomfit.fit`.
     cov : array_like, (4, 4) or (..., N, 4, 4), optional
         Normalized covariance of ``(x, y, x', y')`` (default identity).
     errors : {"raise", "warn", "nan"}
@@ -127,7 +128,9 @@ def fit_fundamental(
 
 
 def _flat_inputs(model, data, weights, cov):
-    from ._validation import as_point_cov, as_weights
+    """Flat points (P, N, 4), weights (P, N) (finite; rescaled as in :func:`geomfit.fit`,
+    ``w_user = wfac w``), covariances and ``wfac`` (P,) or None."""
+    from ._validation import as_point_cov, as_weights, rescale_weights
 
     bshape = data.shape[:-2]
     npts = data.shape[-2]
@@ -135,11 +138,12 @@ def _flat_inputs(model, data, weights, cov):
     xf = np.array(data.reshape(pts, npts, 4))
     w = np.ones(data.shape[:-1]) if weights is None else as_weights(weights, data.shape[:-1])
     wf = np.array(w.reshape(pts, npts))
+    wf, wfac = rescale_weights(np.where(np.isfinite(wf), wf, 0.0))
     covf = None
     if cov is not None:
         pc = as_point_cov(cov, data.shape[:-1], 4)
         covf = np.array(pc.reshape(pts, npts, 4, 4))
-    return xf, wf, covf
+    return xf, wf, covf, wfac
 
 
 def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_norm: bool):
@@ -150,7 +154,7 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
 
     bshape = res.status.shape
     n = 9
-    xf, wf, covf = _flat_inputs(model, data, weights, cov)
+    xf, wf, covf, wfac = _flat_inputs(model, data, weights, cov)
     pts, npts = wf.shape
     status = np.array(res.status.reshape(pts))
     u_all = np.array(res.u.reshape(pts, n))
@@ -180,8 +184,14 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
     cost[good] = jcost * scale**2
     resid[good] = s_dist * scale[:, None]
     dof_n = np.sum(wf, axis=-1) - model.dof
+    if wfac is not None:  # (cost and sum w - dof in units of wfac; see geomfit.fit)
+        prob.wscale = wfac[good]
+        dof_n = np.sum(wf, axis=-1) - model.dof / wfac
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
+    if wfac is not None:
+        with np.errstate(over="ignore"):
+            cost = cost * wfac
 
     def cov_fn():
         out = np.array(base_cov()).reshape(pts, n, n) if base_cov is not None else np.full((pts, n, n), np.nan)
@@ -192,6 +202,8 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
         jac = (np.eye(n) - uo[:, :, None] * uo[:, None, :]) @ kmat / nku[:, None, None]
         # the sign of u was canonicalized: the covariance is sign invariant
         out[good] = jac @ c @ np.swapaxes(jac, -1, -2) / scale[:, None, None] ** 2
+        if wfac is not None:
+            out[good] /= wfac[good, None, None]
         return out.reshape(bshape + (n, n))
 
     extra = dict(res._extra)
@@ -344,18 +356,23 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
     usable = (st == int(Status.OK)) | (st == int(Status.MAX_ITER))
     if not np.any(usable):
         return res
-    xf, wf, covf = _flat_inputs(res.model, data, weights, cov)
+    xf, wf, covf, wfac = _flat_inputs(res.model, data, weights, cov)
     fl = np.flatnonzero(usable.reshape(-1))
     xg = np.where(np.isfinite(xf[fl]), xf[fl], 0.0)
     wg = np.where(np.isfinite(wf[fl]), wf[fl], 0.0)
     cg = None if covf is None else np.where(np.isfinite(covf[fl]), covf[fl], np.eye(4))
     jh_flat = np.full(usable.size, np.nan)
     jh_flat[fl] = homography_sampson_cost(xg, wg, cg, res.model.f0)
-    jh = jh_flat.reshape(st.shape)
-    nw = np.sum(wf, axis=-1).reshape(st.shape)
-    jf = np.asarray(res.cost)
+    # (all in units of wfac for rescaled weights: J_H, J_F and the counted points)
+    c8, c7 = (8.0, 7.0) if wfac is None else (8 / wfac, 7 / wfac)
+    nw = np.sum(wf, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        thr = PLANAR_RATIO * (2 * nw - 8) / (nw - 7)
+        thr = (PLANAR_RATIO * (2 * nw - c8) / (nw - c7)).reshape(st.shape)
+    jf = np.asarray(res.cost) if wfac is None else np.asarray(res.cost) / wfac.reshape(st.shape)
+    jh = jh_flat.reshape(st.shape)
+    with np.errstate(over="ignore"):
+        jh_user = jh if wfac is None else jh * wfac.reshape(st.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
         bad = usable & (jh < thr * jf)
     if np.any(bad):
         # The test is about the data, not the method: a method far from the minimum of
@@ -369,13 +386,13 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
         from .fit import fit
 
         ref = fit(res.model, xc, "fns", weights=wc, cov=cc, errors="nan")
-        jmin = np.fmin(np.asarray(ref.cost), jf.reshape(-1)[cand])
+        jmin = np.fmin(np.asarray(ref.cost), jf.reshape(-1)[cand])  # (wc: rescaled)
         keep_bad = jh.reshape(-1)[cand] < thr.reshape(-1)[cand] * jmin
         flat_bad = np.zeros(bad.size, dtype=bool)
         flat_bad[cand[keep_bad]] = True
         bad = flat_bad.reshape(bad.shape)
     if not np.any(bad):
-        return FundamentalFit(**{**_fields(res), "_extra": dict(res._extra, homography_cost=jh)})
+        return FundamentalFit(**{**_fields(res), "_extra": dict(res._extra, homography_cost=jh_user)})
     st = np.where(bad, int(Status.DEGENERATE), st)
     nanv = bad[..., None]
     base = res._cov_fn
@@ -395,7 +412,7 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
         sigma=np.where(bad, np.nan, res.sigma),
         model=res.model,
         _cov_fn=cov_fn,
-        _extra=dict(res._extra, homography_cost=jh),
+        _extra=dict(res._extra, homography_cost=jh_user),
     )
 
 

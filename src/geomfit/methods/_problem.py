@@ -54,6 +54,9 @@ class Problem:
         #: definition is not similarity invariant (LS) use it to solve their original
         #: problem in well-conditioned coordinates.
         self.metric = metric
+        #: (B,) or 1.0: the factor ``w_user = wscale w`` of weights rescaled by a power of
+        #: two (:func:`geomfit._validation.rescale_weights`), for what counts points
+        self.wscale: np.ndarray | float = 1.0
         self._cache: dict = {}
         if g is None and phi is None:
             raise ValueError("Problem needs g or (phi, basis)")
@@ -86,7 +89,7 @@ class Problem:
 
     def take(self, idx: np.ndarray) -> Problem:
         """Sub-problem of a flat batch."""
-        return Problem(
+        sub = Problem(
             model=self.model,
             x=self.x[idx],
             w=self.w[idx],
@@ -98,6 +101,8 @@ class Problem:
             basis=self.basis,
             metric=None if self.metric is None else self.metric[idx],
         )
+        sub.wscale = self.wscale if np.ndim(self.wscale) == 0 else self.wscale[idx]
+        return sub
 
     # --- the sums every method is built from -----------------------------------------
     def moment(self, c: np.ndarray | None = None) -> np.ndarray:

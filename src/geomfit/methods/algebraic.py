@@ -114,8 +114,23 @@ def hyper_ls_matrix(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     q = np.einsum("...ni,...ni->...n", xi, y)  # (xi_a, M^- xi_a)
     h = problem.vapply(y)  # V0_a M^- xi_a
     cross = np.swapaxes(w[..., None] * h, -1, -2) @ xi  # sum_a w V0_a M^- xi_a xi_a^T
-    nh = nt + 2 * sym(xe) - (problem.moment(t) + problem.vsum(q) + 2 * sym(cross))
+    nh = count_scaled(problem, nt + 2 * sym(xe), problem.moment(t) + problem.vsum(q) + 2 * sym(cross))
     return sym(nh), ok
+
+
+def count_scaled(problem: Problem, main: np.ndarray, corr: np.ndarray) -> np.ndarray:
+    """``main - corr`` up to a positive factor per problem, for weights that count points.
+
+    ``main`` (B, n, n) is linear in the weights, ``corr`` (the O(1/N) terms of HyperLS
+    and hyper-renormalization, with ``M^-``) of degree 0.  With weights rescaled by a
+    power of two (``w_user = wscale w``, :attr:`Problem.wscale`) the matrix of the user's
+    weights is ``wscale main - corr``: returned as ``main - corr / wscale`` for
+    ``wscale > 1`` and ``wscale main - corr`` below 1, so nothing overflows (the
+    generalized eigenvector does not depend on the factor)."""
+    if not np.ndim(problem.wscale):
+        return main - corr
+    f = np.asarray(problem.wscale, dtype=float)[:, None, None]
+    return np.where(f >= 1.0, main - corr / f, main * np.minimum(f, 1.0) - corr)
 
 
 @register(

@@ -26,6 +26,7 @@ from .._linalg import gen_eig_max, pinv_rank, safe_solve, sym
 from ..errors import Status
 from ._problem import Problem
 from ._registry import MethodContext, MethodOutput, register
+from .algebraic import count_scaled
 
 __all__ = ["iterative_reweight", "renormalization", "hyper_renormalization", "reweight_loop"]
 
@@ -204,7 +205,7 @@ def hyper_renormalization_matrix(problem: Problem, wt: np.ndarray) -> np.ndarray
     h = problem.vapply(y)  # V0_a M^- xi_a
     cross = np.swapaxes((w * wt * wt)[..., None] * h, -1, -2) @ xi
     n2 = problem.vsum(wt * wt * q) + 2 * sym(cross)
-    return sym(nt + 2 * sym(xe) - n2)
+    return sym(count_scaled(problem, nt + 2 * sym(xe), n2))
 
 
 @register(
