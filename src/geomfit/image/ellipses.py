@@ -873,14 +873,22 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         # the gathered set of a hypothesis from a short arc covers only what its conic
         # reached: gather once more around the final fit and keep the refit on the larger
         # set where it still passes the merge test
+        # (with the detection's full tol and arcs counted from REGATHER_ARC_FRACTION: a
+        # fit from one side of the ellipse misses the far side by up to ~1 px)
+        # (not in noise-limited images: there 1.5 px is ~5 localization sigmas and the
+        # wider gather pulled foreign points into fits of the same RMS, seed 28 at noise 0.1)
         idx = np.flatnonzero(~bad & np.asarray(fit.ok))
+        wide = ep.grad_noise == 0
         if idx.size:
-            g2 = _gather(np.asarray(fit.u)[idx], ep, tol_s[idx], cosmin, arc_of, arc_n)
+            g2 = _gather(np.asarray(fit.u)[idx], ep, np.full(idx.size, float(tol)) if wide else tol_s[idx],
+                         cosmin, arc_of, arc_n, min_arc_fraction=REGATHER_ARC_FRACTION if wide else 0.6)
             more = [(k, g) for k, g in zip(idx, g2) if g.size >= REGATHER * groups[k].size]
             if more:
                 f2, r2 = _final_fit([g for _, g in more], ep, method, edge_sigma)
+                ok2 = np.asarray(f2.ok) & _valid_ellipse(np.asarray(f2.u), min_axis, max_axis)[0]
                 for j2, (k, g) in enumerate(more):
-                    if bool(f2.ok[j2]) and r2[j2] <= min(limit[k], REGATHER_RISE * resid[k]):
+                    rise = max(REGATHER_RISE * resid[k], REGATHER_FLOOR if wide else 0.0)
+                    if bool(ok2[j2]) and r2[j2] <= min(limit[k], rise):
                         fits[k] = (f2[j2], float(r2[j2]), g)
     cands = []
     for k, (fk, rk, gk) in enumerate(fits):
@@ -1259,14 +1267,23 @@ MERGE_FLOOR = 0.1
 #: 4 px) lie 0.2-0.28 px inside the conic through its sides, so the uncorrected fit of a
 #: whole small ellipse failed the limit set by its arcs (seed 199)
 GATHER_UNBIASED = True
-#: the accepted fit is gathered once more (around itself, same tolerance); where that set
-#: has >= REGATHER times the points and its refit passes the merge test with an RMS at most
-#: REGATHER_RISE times the first one, it replaces the first (0: off).  A hypothesis from a
-#: short arc otherwise keeps only the part of the ellipse its conic reached (seed 111:
-#: 68 of 136 points, centre 0.5 px off; seed 420).  Without the RMS rise limit the coffee
-#: photograph's crema highlight grew onto its neighbours (1.24x and 1.64x)
+#: the accepted fit is gathered once more (around itself, with the detection's ``tol``;
+#: the points of an arc count where at least REGATHER_ARC_FRACTION of the arc qualifies);
+#: where that set has >= REGATHER times the points and its refit is an ellipse that passes
+#: the merge test with an RMS at most REGATHER_RISE times the first one (or at most
+#: REGATHER_FLOOR px), it replaces the first (0: off).  A hypothesis from a short arc
+#: otherwise keeps only the part of the ellipse its conic reached (seed 111: 68 of 136
+#: points, centre 0.5 px off; seed 420).  Without the RMS rise limit the coffee
+#: photograph's crema highlight grew onto its neighbours (1.24x and 1.64x).  The full
+#: ``tol``, the arc fraction 0.25 (was 0.6 at the first gather's tolerance) and the floor
+#: let a fit from one side reach the far side it missed by ~1 px (seed 122: centre 0.83 ->
+#: 0.06 px, angle 2.95 -> 0.43 deg); seeds 0-799 otherwise the same misses and false
+#: detections.  Only where the image noise did not raise the Canny thresholds
+#: (``EdgePoints.grad_noise == 0``); noise-limited images keep the first gather's rules
 REGATHER = 1.1
 REGATHER_RISE = 1.2
+REGATHER_ARC_FRACTION = 0.25
+REGATHER_FLOOR = 0.15
 #: noise-limited images (the image noise raised the Canny thresholds, see
 #: :attr:`geomfit.image.edges.EdgePoints.grad_noise`; inactive otherwise): the expected
 #: localization noise ``loc`` of a group of edge points (:func:`_loc_noise`, LOC_FACTOR =
