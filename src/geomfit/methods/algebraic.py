@@ -130,7 +130,7 @@ def count_scaled(problem: Problem, main: np.ndarray, corr: np.ndarray) -> np.nda
     if not np.ndim(problem.wscale):
         return main - corr
     f = np.asarray(problem.wscale, dtype=float)[:, None, None]
-    return np.where(f >= 1.0, main - corr / f, main * np.minimum(f, 1.0) - corr)
+    return main * np.minimum(f, 1.0) - corr / np.maximum(f, 1.0)
 
 
 @register(
