@@ -257,12 +257,12 @@ def test_noisy_scenes_noise_adapted_thresholds():
     """At noise 0.05 (contrast / noise >= 4) the fixed Canny thresholds let noise edges
     fragment the arcs; raised to 3 / 5 gradient-noise standard deviations (``noise='auto'``,
     the default) two ellipses come back.  Measured on seeds 0-99 (``random_scene(seed,
-    noise=...)``, 229 ellipses with >= 90 degrees visible): at 0.05, 6 missed and 1 false
+    noise=...)``, 229 ellipses with >= 90 degrees visible): at 0.05, 5 missed and 1 false
     with fixed thresholds, 6 and 0 with adapted ones; at 0.1, 43 missed and 7 false against
-    16 and 4.  (Seed 45 of this test was found with fixed thresholds too once the second
-    gather widened; seed 8 replaces it.)"""
+    16 and 4.  (Seeds 33 and 45 of this test were found with fixed thresholds too once the
+    second gather widened; seeds 8 and 80 replace them.)"""
     missed = {"auto": 0, None: 0}
-    for seed in (8, 33):
+    for seed in (8, 80):
         scene = random_scene(seed, noise=0.05)
         for noise in missed:
             s = score_detections(scene, detect_ellipses(scene.image, noise=noise))

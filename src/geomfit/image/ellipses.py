@@ -886,10 +886,27 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
             if more:
                 f2, r2 = _final_fit([g for _, g in more], ep, method, edge_sigma)
                 ok2 = np.asarray(f2.ok) & _valid_ellipse(np.asarray(f2.u), min_axis, max_axis)[0]
+                retry = []
                 for j2, (k, g) in enumerate(more):
                     rise = max(REGATHER_RISE * resid[k], REGATHER_FLOOR if wide else 0.0)
                     if bool(ok2[j2]) and r2[j2] <= min(limit[k], rise):
                         fits[k] = (f2[j2], float(r2[j2]), g)
+                    elif wide and REGATHER_TRIM and bool(f2.ok[j2]) and resid[k] <= REGATHER_FLOOR:
+                        # second chance: without the set's outlying points (REGATHER_TRIM)
+                        r = np.abs(np.asarray(f2.residuals)[j2, : g.size])
+                        gt = g[r <= max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)]
+                        if gt.size >= REGATHER * groups[k].size and np.isin(groups[k], gt).mean() >= 0.9:
+                            retry.append((k, gt, rise))
+                if retry:
+                    f3, r3 = _final_fit([g for _, g, _ in retry], ep, method, edge_sigma)
+                    ok3, c3, s3, _ = _valid_ellipse(np.asarray(f3.u), min_axis, max_axis)
+                    ok3 &= np.asarray(f3.ok)
+                    _, c1, s1, _ = _valid_ellipse(np.asarray(fit.u)[[k for k, _, _ in retry]], min_axis, max_axis)
+                    near = (np.hypot(*(c3 - c1).T) <= REGATHER_SHIFT * s1[:, 0]) & (
+                        np.abs(s3 - s1).max(-1) <= REGATHER_SHIFT * s1[:, 0])
+                    for j3, (k, g, rise) in enumerate(retry):
+                        if bool(ok3[j3] and near[j3]) and r3[j3] <= min(limit[k], rise):
+                            fits[k] = (f3[j3], float(r3[j3]), g)
     cands = []
     for k, (fk, rk, gk) in enumerate(fits):
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fk.u)[None], min_axis, max_axis)
@@ -1284,6 +1301,16 @@ REGATHER = 1.1
 REGATHER_RISE = 1.2
 REGATHER_ARC_FRACTION = 0.25
 REGATHER_FLOOR = 0.15
+#: ... and where that refit fails the limits only because of a few points off the ellipse
+#: (junctions with other edges), it is tried once more without the points whose residual
+#: exceeds ``max(TRIM_NSIG * 1.4826 MAD, TRIM_FLOOR)`` (as in :func:`_trim`), if at least
+#: 90% of the first set remain, the set still grew REGATHER times, the first fit's RMS was
+#: within REGATHER_FLOOR (clean edges) and the refit's centre and semi-axes moved by at
+#: most REGATHER_SHIFT times the semi-major axis (seed 698: 114 -> 169 points, the pair's
+#: gap evidence 0.27 -> 0.55, found; seed 639 without the shift limit: a 17 px ellipse
+#: grew to 20.5 px on clutter)
+REGATHER_TRIM = True
+REGATHER_SHIFT = 0.1
 #: noise-limited images (the image noise raised the Canny thresholds, see
 #: :attr:`geomfit.image.edges.EdgePoints.grad_noise`; inactive otherwise): the expected
 #: localization noise ``loc`` of a group of edge points (:func:`_loc_noise`, LOC_FACTOR =
