@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InvalidParameterError, ShapeError
 
-__all__ = ["as_points", "as_correspondences", "as_weights", "rescale_weights", "as_point_cov", "check_errors_mode", "check_tol"]
+__all__ = ["as_points", "as_correspondences", "as_weights", "rescale_weights", "sigma_hat", "as_point_cov", "check_errors_mode", "check_tol"]
 
 ERRORS_MODES = ("raise", "warn", "nan")
 
@@ -88,6 +88,16 @@ def rescale_weights(w: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         return w, None
     f = np.ldexp(1.0, np.where(need, e, 0))
     return np.ldexp(w, -np.where(need, e, 0)[:, None]), f
+
+
+def sigma_hat(cost: np.ndarray, wsum: np.ndarray, dof: int, wfac: np.ndarray | None = None) -> np.ndarray:
+    """``sqrt(J / (sum w - dof))``, NaN where there are no degrees of freedom.
+
+    ``cost`` ``J`` and ``wsum`` (P,) are in units of ``wfac`` (P,) where weights were
+    rescaled (:func:`rescale_weights`), so that neither needs scaling back first."""
+    dof_n = wsum - (dof if wfac is None else dof / wfac)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
 
 
 def as_point_cov(cov, shape: tuple[int, ...], d: int) -> np.ndarray:

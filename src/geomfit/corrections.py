@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from ._linalg import normalize, pinv_rank, safe_solve, sym
-from ._validation import as_point_cov, as_points, as_weights, rescale_weights
+from ._validation import as_point_cov, as_points, as_weights, rescale_weights, sigma_hat
 from .errors import InvalidParameterError, ShapeError
 
 __all__ = ["hyperaccurate_correction", "hyperaccurate_delta", "HYPERACCURATE_METHODS"]
@@ -145,13 +145,8 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
             xh_n, _, _ = foot_points(prob, np.where(okc[:, None], ut, un))
             dn = _denormalize_extra({"x_hat": xh_n}, xg, xn, wg, cg, scale)
             new_points = (dn["x_hat"], dn["reprojection_error"])
-    dof_n = np.sum(w, axis=-1) - model.dof
-    cost_s = cost
-    if wfac is not None:  # sigma from the cost and sum w - dof both in units of wfac
-        dof_n = np.sum(w, axis=-1) - model.dof / wfac
-        cost_s = cost / wfac
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost_s, 0, None) / dof_n), np.nan)
+    # (the cost is in the user's units: in units of wfac for sigma_hat, an exact division)
+    sigma = sigma_hat(cost if wfac is None else cost / wfac, np.sum(w, axis=-1), model.dof, wfac)
     extra = dict(fit._extra)
     if good.size and isinstance(fit._extra.get("x_hat"), np.ndarray):
         xh_all = np.array(np.asarray(fit._extra["x_hat"], dtype=float).reshape(pts, npts, d))

@@ -19,6 +19,7 @@ from ._validation import (
     pad_ragged,
     ragged_sets,
     rescale_weights,
+    sigma_hat,
 )
 from .errors import (
     ConvergenceWarning,
@@ -324,14 +325,9 @@ def fit(
 
     method_extra = _scatter_extra(_concat_extra(extra_parts), good, pts, bshape) if extra_parts else {}
 
-    if unit_weights:
-        dof_n = np.full(pts, float(npts - model.dof))
-    elif wfac is None:
-        dof_n = np.sum(wf, axis=-1) - model.dof  # (wf was made finite above)
-    else:  # sum w - dof and the cost both in units of wfac
-        dof_n = np.sum(wf, axis=-1) - model.dof / wfac
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
+    # (wf was made finite above; cost and sum w in units of wfac, scaled back below)
+    wsum = np.full(pts, float(npts)) if unit_weights else np.sum(wf, axis=-1)
+    sigma = sigma_hat(cost, wsum, model.dof, wfac)
     if wfac is not None:
         with np.errstate(over="ignore"):
             cost = cost * wfac

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._linalg import canonical_sign, normalize, safe_solve
-from ._validation import as_correspondences, ragged_sets
+from ._validation import as_correspondences, ragged_sets, sigma_hat
 from .errors import InvalidParameterError, ShapeError, Status
 from .methods._registry import get_method
 from .models.fundamental import FundamentalModel
@@ -183,12 +183,9 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
     u_all[good] = ug
     cost[good] = jcost * scale**2
     resid[good] = s_dist * scale[:, None]
-    dof_n = np.sum(wf, axis=-1) - model.dof
-    if wfac is not None:  # (cost and sum w - dof in units of wfac; see geomfit.fit)
+    if wfac is not None:  # (cost and sum w in units of wfac; see geomfit.fit)
         prob.wscale = wfac[good]
-        dof_n = np.sum(wf, axis=-1) - model.dof / wfac
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.where(dof_n > 0, np.sqrt(np.clip(cost, 0, None) / dof_n), np.nan)
+    sigma = sigma_hat(cost, np.sum(wf, axis=-1), model.dof, wfac)
     if wfac is not None:
         with np.errstate(over="ignore"):
             cost = cost * wfac

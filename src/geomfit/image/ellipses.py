@@ -894,7 +894,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
                     elif wide and REGATHER_TRIM and bool(f2.ok[j2]) and resid[k] <= REGATHER_FLOOR:
                         # second chance: without the set's outlying points (REGATHER_TRIM)
                         r = np.abs(np.asarray(f2.residuals)[j2, : g.size])
-                        gt = g[r <= max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)]
+                        gt = g[r <= _outlier_limit(r)]
                         if gt.size >= REGATHER * groups[k].size and np.isin(groups[k], gt).mean() >= 0.9:
                             retry.append((k, gt, rise))
                 if retry:
@@ -983,6 +983,13 @@ def _interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float) -
     return np.bincount(owner, weights=foreign[inv], minlength=len(pts)) > 0
 
 
+def _outlier_limit(r: np.ndarray) -> float:
+    """Residual above which a point of absolute residuals ``r`` is an outlier:
+    ``TRIM_NSIG`` robust standard deviations (``1.4826`` times the median of ``|r|``), at
+    least ``TRIM_FLOOR`` px."""
+    return max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)
+
+
 def _trim(fits, ep, method, sigma, min_axis, max_axis):
     """Refit each accepted ``(fit, rms, group)`` without its outlying points (residual
     above ``TRIM_NSIG`` robust standard deviations, ``1.4826 MAD``, and above
@@ -1001,8 +1008,7 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
         r = np.abs(np.asarray(fk.residuals)[: g.size])
         if not np.isfinite(r).all():
             continue
-        lim = max(TRIM_NSIG * 1.4826 * float(np.median(r)), TRIM_FLOOR)
-        keep = r <= lim
+        keep = r <= _outlier_limit(r)
         if keep.sum() < max(6, TRIM_KEEP * g.size):
             keep = np.ones(g.size, dtype=bool)  # too many outliers to trim them
         if interference:
