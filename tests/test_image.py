@@ -77,6 +77,21 @@ def test_fit_from_one_side_reaches_the_far_side():
     assert s.false_positives == 0 and not s.missed
 
 
+def test_short_arcs_pair_up(monkeypatch):
+    """Seed 196's ellipse #1 (15.9 x 8 px, 324 degrees visible, touching a larger one):
+    its tips (radius 4 px) are cut off as corners and its sides fall apart into arcs of 15
+    and 10 points, too short for the pairs before ``PAIR_POINTS``; the pair of them, linked
+    by the tip points around it, now finds it (centre 0.6 px off, semi-minor axis 7.2: the
+    side it shares with the larger ellipse has no edge of its own)."""
+    import geomfit.image.ellipses as E
+
+    scene = random_scene(196)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert s.false_positives == 0 and not s.missed
+    monkeypatch.setattr(E, "PAIR_POINTS", 0)
+    assert score_detections(scene, detect_ellipses(scene.image)).missed == [1]
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_random_scenes_find_every_90_degree_arc(seed):
     """Clutter, occluders, partial ellipses, noise 0.02: every ellipse with >= 90 degrees of
@@ -254,16 +269,17 @@ def test_noise_level_estimate():
 
 
 def test_noisy_scenes_noise_adapted_thresholds():
-    """At noise 0.05 (contrast / noise >= 4) the fixed Canny thresholds let noise edges
+    """At noise 0.1 (contrast / noise >= 2) the fixed Canny thresholds let noise edges
     fragment the arcs; raised to 3 / 5 gradient-noise standard deviations (``noise='auto'``,
-    the default) two ellipses come back.  Measured on seeds 0-99 (``random_scene(seed,
-    noise=...)``, 229 ellipses with >= 90 degrees visible): at 0.05, 5 missed and 1 false
-    with fixed thresholds, 6 and 0 with adapted ones; at 0.1, 43 missed and 7 false against
-    16 and 4.  (Seeds 33 and 45 of this test were found with fixed thresholds too once the
-    second gather widened; seeds 8 and 80 replace them.)"""
+    the default) the ellipses come back.  Measured on seeds 0-99 (``random_scene(seed,
+    noise=...)``, 229 ellipses with >= 90 degrees visible): at 0.1, 36 missed and 7 false
+    with fixed thresholds against 15 and 4; at 0.05, 3 missed and 1 false with fixed
+    thresholds, 6 and 0 with adapted ones.  (Since short arcs pair up, ``PAIR_POINTS``, the
+    fixed thresholds find the seeds 8 and 80 of this test at 0.05 too; seeds 7 and 12 at
+    0.1 replace them.)"""
     missed = {"auto": 0, None: 0}
-    for seed in (8, 80):
-        scene = random_scene(seed, noise=0.05)
+    for seed in (7, 12):
+        scene = random_scene(seed, noise=0.1)
         for noise in missed:
             s = score_detections(scene, detect_ellipses(scene.image, noise=noise))
             assert s.false_positives == 0
@@ -278,7 +294,9 @@ def test_noise_limited_arcs_and_residual_limits(monkeypatch):
     Where the noise raised the Canny thresholds, ``split_arcs`` smooths the normals and
     scales its reversal limit, and the merge / residual limits grow with the expected
     localization noise.  Measured on seeds 0-99 (100-199): missed 38 (45) -> 17 (20) of
-    229 (253), false 1 (0) -> 3 (1)."""
+    229 (253), false 1 (0) -> 3 (1); since short arcs take part in pairs (``PAIR_POINTS``)
+    seeds 0-99 give 24 -> 15 missed, 2 -> 4 false, and the rules off miss 2 of this test's
+    3 ellipses (were 3)."""
     import geomfit.image.edges as ED
     import geomfit.image.ellipses as E
 
@@ -295,7 +313,7 @@ def test_noise_limited_arcs_and_residual_limits(monkeypatch):
     monkeypatch.setattr(ED, "REVERSAL_NSIG", 0.0)
     for name in ("LOC_POOL", "LOC_RESIDUAL", "LOC_ADJ"):
         monkeypatch.setattr(E, name, 0.0)
-    assert missed() >= 3
+    assert missed() >= 2
 
 
 def test_bad_noise_parameter():

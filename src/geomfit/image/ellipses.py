@@ -684,8 +684,12 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     # 2. pairs of arcs that no accepted ellipse explains (growing from one arc is greedy:
     #    it can drift away along rough neighbours before reaching the far side)
     free = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
-    pair_shaped = (arcs.turning >= np.deg2rad(PAIR_TURNING)) & (arc_n >= min_seed_points) & (rms <= max_residual)
-    cand = np.flatnonzero(pair_shaped & free)
+    pair_shaped = (arcs.turning >= np.deg2rad(PAIR_TURNING)) & (rms <= max_residual) & free
+    cand = np.flatnonzero(pair_shaped & (arc_n >= min_seed_points))
+    short = np.flatnonzero(pair_shaped & (arc_n < min_seed_points) & (arc_n >= PAIR_POINTS))
+    if PAIR_POINTS > 0 and short.size and cand.size < MAX_PAIR_ARCS:
+        short = short[np.argsort(-arcs.length[short], kind="stable")[: MAX_PAIR_ARCS - cand.size]]
+        cand = np.sort(np.concatenate([cand, short]))
     pairs, upair = _seed_pairs(cand, sx, sn, **ctx)
     if pairs.shape[0]:
         member = np.zeros((pairs.shape[0], na), dtype=bool)
@@ -694,12 +698,13 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
         member, uu = _grow(member, upair, np.zeros(upair.shape + (6,)), sx, sn, **ctx)
         # only pairs that growing linked by edge evidence go on to the final fits
         okv, cen, semi, ang = _valid_ellipse(uu, min_axis, max_axis)
+        need = np.where(arc_n[pairs].min(-1) < min_seed_points, PAIR_SHORT_BRIDGE, PAIR_BRIDGE)
         # (where its arcs leave the gap open, the edge points in no arc near the grown
         # ellipse count too: a side cut into pieces shorter than min_arc_points)
         def bridged(k, extra=()):
             pts_k = ep.xy[np.concatenate(list(extra) + [arcs.index[a] for a in np.flatnonzero(member[k])])]
             return _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
-                           ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= PAIR_BRIDGE
+                           ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= need[k]
 
         # (one test with the loose points: adding points never lowers the coverage)
         loose = np.flatnonzero(arc_of < 0)
@@ -712,7 +717,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                 extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
             okv[k] = bridged(k, extra)
         if okv.any():
-            _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], **ctx)
+            _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], bridge=need[okv],
+                    **ctx)
     # 3. pairs of free arcs that continue each other across a junction gap
     #    (``_adjacent_arcs``) whose union is one smooth conic arc turning enough; their
     #    ellipses must fit within ADJ_RESIDUAL (the precision guard of this pass)
@@ -803,16 +809,18 @@ def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_
 
 def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc_ss, min_axis, max_axis,
             min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma, provisional,
-            max_reported=None):
+            max_reported=None, bridge=None):
     """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
-    supported first) and mark their edge points in ``claimed`` (both updated in place)."""
+    supported first) and mark their edge points in ``claimed`` (both updated in place).
+    ``pairs`` (H, 2): the arc pairs the hypotheses grew from, whose final ellipses must
+    cover ``bridge`` (H,) of a gap between them (see :func:`_bridge`)."""
     alen = arcs.length
     # 3. unique hypotheses, then drop those contained in a bigger one
     _, first = np.unique(member, axis=0, return_index=True)
     keep = np.sort(first)
     member, u = member[keep], u[keep]
     if pairs is not None:
-        pairs = pairs[keep]
+        pairs, bridge = pairs[keep], bridge[keep]
     wlen = member * alen[None, :]
     inter = wlen @ member.T.astype(float)
     size = wlen.sum(-1)
@@ -820,7 +828,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     keep = ~sub.any(-1)
     u, member = u[keep], member[keep]
     if pairs is not None:
-        pairs = pairs[keep]
+        pairs, bridge = pairs[keep], bridge[keep]
     # 4. final optimal fits on all nearby edge points (two passes); a hypothesis whose
     #    gathered points are not consistent with its own arcs (the merge test) falls
     #    back to the points of its arcs
@@ -918,7 +926,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         if sup < min_support:
             continue
         if pairs is not None and _bridge(cen[0], semi[0], ang[0], ep.xy[arcs.index[pairs[k, 0]]],
-                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk]) < PAIR_BRIDGE:
+                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk]) < bridge[k]:
             continue
         cands.append((sup * _perimeter(*semi[0]), k, sup, cen[0], semi[0], float(ang[0])))
     cands.sort(key=lambda t: -t[0])
@@ -1392,6 +1400,23 @@ PAIR_STD = 0.15
 #: it in); occluded synthetic ellipses with a partly hidden gap 0.42-0.47 (seeds 405, 167:
 #: 0.4 finds both, 0.45 keeps a wider margin on the photograph and finds 167)
 PAIR_BRIDGE = 0.4
+#: arcs shorter than ``min_seed_points`` but of at least PAIR_POINTS points take part in
+#: the pairs too (0: off), the longest first, up to MAX_PAIR_ARCS candidates in all (the
+#: pair tests cost candidates squared: all 469 arcs of the coffee photograph took it from
+#: 3.6 to 6.2 s), and a pair with such an arc is kept only where its ellipse's edge
+#: points cover PAIR_SHORT_BRIDGE (not PAIR_BRIDGE) of a gap between its arcs.  The tips
+#: of small elongated ellipses (radius b^2 / a < 6 px) are cut off as corners by
+#: :func:`geomfit.image.edges.split_arcs` and their sides fall apart into arcs of 8-11
+#: points (seed 196: a 15.9 x 8 ellipse, 324 degrees visible, had one arc of 15 points
+#: and one of 10).  Seeds 0-1199: 4 more found (196, 803, 1056, 1065),
+#: none lost, no false detection more (with PAIR_BRIDGE also 116 and 939); lowering the
+#: corner limit (``min_radius`` 4.5 or 3.5) instead found 196 but lost 5-6 others on seeds
+#: 0-399, whose arcs then ran on through junctions.  The fixed-threshold path at noise 0.1
+#: (noise ignored; seeds 0-99): 43 -> 36 missed, 7 false detections as before (11 with
+#: PAIR_BRIDGE); with the noise-adapted thresholds 16 -> 15 missed, 4 false as before
+PAIR_POINTS = 8
+MAX_PAIR_ARCS = 250
+PAIR_SHORT_BRIDGE = 0.8
 #: the reported fit of an accepted ellipse leaves out its points with residuals above
 #: TRIM_NSIG robust standard deviations (and above TRIM_FLOOR px), unless fewer than
 #: TRIM_KEEP of the points would remain (``_trim``; 0 switches it off)
