@@ -813,8 +813,10 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
     supported first) and mark their edge points in ``claimed`` (both updated in place).
     ``pairs`` (H, 2): the arc pairs the hypotheses grew from, whose final ellipses must
-    cover ``bridge`` (H,) of a gap between them (see :func:`_bridge`)."""
+    cover ``bridge`` (H,) of a gap between them (see :func:`_bridge`; default PAIR_BRIDGE)."""
     alen = arcs.length
+    if pairs is not None and bridge is None:
+        bridge = np.full(len(pairs), PAIR_BRIDGE)
     # 3. unique hypotheses, then drop those contained in a bigger one
     _, first = np.unique(member, axis=0, return_index=True)
     keep = np.sort(first)
@@ -1408,10 +1410,10 @@ PAIR_BRIDGE = 0.4
 #: of small elongated ellipses (radius b^2 / a < 6 px) are cut off as corners by
 #: :func:`geomfit.image.edges.split_arcs` and their sides fall apart into arcs of 8-11
 #: points (seed 196: a 15.9 x 8 ellipse, 324 degrees visible, had one arc of 15 points
-#: and one of 10).  Seeds 0-1199: 4 more found (196, 803, 1056, 1065),
-#: none lost, no false detection more (with PAIR_BRIDGE also 116 and 939); lowering the
-#: corner limit (``min_radius`` 4.5 or 3.5) instead found 196 but lost 5-6 others on seeds
-#: 0-399, whose arcs then ran on through junctions.  The fixed-threshold path at noise 0.1
+#: and one of 10).  Seeds 0-1199: 4 more found (196, 803, 1056, 1065), none lost, no
+#: false detection more (with PAIR_BRIDGE also 116 and 939); lowering the corner limit
+#: (``min_radius`` 4.5 or 3.5) instead found 196 but lost 5-6 others on seeds 0-399,
+#: whose arcs then ran on through junctions.  The fixed-threshold path at noise 0.1
 #: (noise ignored; seeds 0-99): 43 -> 36 missed, 7 false detections as before (11 with
 #: PAIR_BRIDGE); with the noise-adapted thresholds 16 -> 15 missed, 4 false as before
 PAIR_POINTS = 8
