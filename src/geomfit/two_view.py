@@ -165,7 +165,7 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
     if good.size == 0:
         return res
     xg = np.where(np.isfinite(xf[good]), xf[good], 0.0)
-    wg = np.where(np.isfinite(wf[good]), wf[good], 0.0)
+    wg = wf[good]  # (finite: _flat_inputs)
     cg = None if covf is None else np.where(np.isfinite(covf[good]), covf[good], np.eye(4))
     if do_norm:
         xn, kmat, scale = model.similarity_normalize(xg, wg)
@@ -183,8 +183,7 @@ def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_
     u_all[good] = ug
     cost[good] = jcost * scale**2
     resid[good] = s_dist * scale[:, None]
-    if wfac is not None:  # (cost and sum w in units of wfac; see geomfit.fit)
-        prob.wscale = wfac[good]
+    # (cost and sum w in units of wfac; see geomfit.fit)
     sigma = sigma_hat(cost, np.sum(wf, axis=-1), model.dof, wfac)
     if wfac is not None:
         with np.errstate(over="ignore"):
@@ -356,7 +355,7 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
     xf, wf, covf, wfac = _flat_inputs(res.model, data, weights, cov)
     fl = np.flatnonzero(usable.reshape(-1))
     xg = np.where(np.isfinite(xf[fl]), xf[fl], 0.0)
-    wg = np.where(np.isfinite(wf[fl]), wf[fl], 0.0)
+    wg = wf[fl]  # (finite: _flat_inputs)
     cg = None if covf is None else np.where(np.isfinite(covf[fl]), covf[fl], np.eye(4))
     jh_flat = np.full(usable.size, np.nan)
     jh_flat[fl] = homography_sampson_cost(xg, wg, cg, res.model.f0)
@@ -378,7 +377,7 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
         # minimum (no rank constraint), so that only truly homography-like data fail.
         cand = np.flatnonzero(bad.reshape(-1))
         xc = np.where(np.isfinite(xf[cand]), xf[cand], 0.0)
-        wc = np.where(np.isfinite(wf[cand]), wf[cand], 0.0)
+        wc = wf[cand]
         cc = None if covf is None else np.where(np.isfinite(covf[cand]), covf[cand], np.eye(4))
         from .fit import fit
 
