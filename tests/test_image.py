@@ -92,6 +92,28 @@ def test_short_arcs_pair_up(monkeypatch):
     assert score_detections(scene, detect_ellipses(scene.image)).missed == [1]
 
 
+def test_weak_detections_release_their_arcs(monkeypatch):
+    """A wrong ellipse accepted early holds the arcs of a true one (seed 751: a 38.6 x 22.7
+    fit, support 0.23, of the lower arcs of a 52 x 42.6 ellipse; seed 1910: a 23.5 x 10.8
+    fit, support 0.4, of a full 14.4 x 8 ellipse and a foreign edge 2-3 px below it).
+    Pass 2b (``RECONSIDER``) releases the arcs of weakly supported detections to new pairs
+    and replaces the wrong fit; without it both ellipses are missed and 1910's wrong fit is
+    a false detection."""
+    import geomfit.image.ellipses as E
+
+    s751, s1910 = random_scene(751), random_scene(1910)
+    s = score_detections(s751, detect_ellipses(s751.image))
+    assert s.false_positives == 0 and not s.missed
+    s = score_detections(s1910, detect_ellipses(s1910.image))
+    assert s.false_positives == 0 and not s.missed
+    (err,) = [e for e in s.errors if e[0] == 2]  # the full ellipse, to the issue's tolerances
+    assert err[1] < 0.5 and err[2] < 0.5 and err[3] < 1.0, err
+    monkeypatch.setattr(E, "RECONSIDER", 0.0)
+    assert score_detections(s751, detect_ellipses(s751.image)).missed == [0]
+    s = score_detections(s1910, detect_ellipses(s1910.image))
+    assert s.missed == [2] and s.false_positives == 1
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_random_scenes_find_every_90_degree_arc(seed):
     """Clutter, occluders, partial ellipses, noise 0.02: every ellipse with >= 90 degrees of

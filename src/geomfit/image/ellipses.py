@@ -524,7 +524,9 @@ def detect_ellipses(
     Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
     remaining arcs (``_seed_pairs``: compatible with one convex curve, their union an
     ellipse they determine, accepted only where edge points cover at least
-    ``PAIR_BRIDGE`` of one of the two gaps between the two arcs), and last from pairs of
+    ``PAIR_BRIDGE`` of one of the two gaps between the two arcs), then from the arcs of
+    weakly supported detections again (``RECONSIDER``: a wrong early fit may hold the arcs
+    of a better ellipse, which then replaces it), and last from pairs of
     free arcs that follow each other along one edge across a junction gap
     (``_adjacent_arcs``: flat sides of large ellipses, cut into arcs that each turn too
     little to seed), accepted only when their ellipse fits within ``ADJ_RESIDUAL``.
@@ -622,7 +624,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
                   edge_sigma, adjacent=None) -> list[DetectedEllipse]:
     """Hypotheses from single arcs, grown and fitted; then hypotheses from pairs of the
     arcs that no accepted ellipse explains (see :func:`_seed_pairs`), grown and fitted the
-    same way (the ellipses of the first pass keep their edge points); then hypotheses from
+    same way (the ellipses of the first pass keep their edge points); then a second chance
+    for the arcs of weakly supported detections (:func:`_reconsider`); then hypotheses from
     pairs of free, clean arcs that follow each other across a junction gap (``adjacent``,
     see :func:`_adjacent_arcs`), accepted only with a final RMS <= ``ADJ_RESIDUAL``.
 
@@ -669,7 +672,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     ctx = dict(ep=ep, arcs=arcs, arc_n=arc_n, arc_ss=arc_n * arc_rms**2, min_axis=min_axis,
                max_axis=max_axis, min_support=min_support, max_residual=max_residual,
                tol=tol, cosmin=cosmin, min_axis_ratio=min_axis_ratio, method=method,
-               edge_sigma=edge_sigma, provisional=set())
+               edge_sigma=edge_sigma, provisional=set(), owned=[],
+               min_seed_points=min_seed_points)
     sx, sn = _arc_samples(arcs, ep)
     arc_of = np.full(len(ep), -1)
     for i, g in enumerate(arcs.index):
@@ -684,41 +688,10 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     # 2. pairs of arcs that no accepted ellipse explains (growing from one arc is greedy:
     #    it can drift away along rough neighbours before reaching the far side)
     free = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
-    pair_shaped = (arcs.turning >= np.deg2rad(PAIR_TURNING)) & (rms <= max_residual) & free
-    cand = np.flatnonzero(pair_shaped & (arc_n >= min_seed_points))
-    short = np.flatnonzero(pair_shaped & (arc_n < min_seed_points) & (arc_n >= PAIR_POINTS))
-    if PAIR_POINTS > 0 and short.size and cand.size < MAX_PAIR_ARCS:
-        short = short[np.argsort(-arcs.length[short], kind="stable")[: MAX_PAIR_ARCS - cand.size]]
-        cand = np.sort(np.concatenate([cand, short]))
-    pairs, upair = _seed_pairs(cand, sx, sn, **ctx)
-    if pairs.shape[0]:
-        member = np.zeros((pairs.shape[0], na), dtype=bool)
-        member[np.arange(pairs.shape[0]), pairs[:, 0]] = True
-        member[np.arange(pairs.shape[0]), pairs[:, 1]] = True
-        member, uu = _grow(member, upair, np.zeros(upair.shape + (6,)), sx, sn, **ctx)
-        # only pairs that growing linked by edge evidence go on to the final fits
-        okv, cen, semi, ang = _valid_ellipse(uu, min_axis, max_axis)
-        need = np.where(arc_n[pairs].min(-1) < min_seed_points, PAIR_SHORT_BRIDGE, PAIR_BRIDGE)
-        # (where its arcs leave the gap open, the edge points in no arc near the grown
-        # ellipse count too: a side cut into pieces shorter than min_arc_points)
-        def bridged(k, extra=()):
-            pts_k = ep.xy[np.concatenate(list(extra) + [arcs.index[a] for a in np.flatnonzero(member[k])])]
-            return _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
-                           ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= need[k]
-
-        # (one test with the loose points: adding points never lowers the coverage)
-        loose = np.flatnonzero(arc_of < 0)
-        loose_ring = _RingQuery(ep.xy[loose])
-        for k in np.flatnonzero(okv):
-            extra = []
-            if loose.size:
-                box = loose[loose_ring(cen[k], semi[k], ang[k], tol)]
-                bx, bn = ep.xy[box], ep.normal[box]
-                extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
-            okv[k] = bridged(k, extra)
-        if okv.any():
-            _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], bridge=need[okv],
-                    **ctx)
+    _pair_pass(free, None, arc_of, claimed, out, sx, sn, rms, ctx)
+    # 2b. a weakly supported detection may hold the arcs of a better ellipse
+    if RECONSIDER > 0:
+        _reconsider(out, arc_of, claimed, sx, sn, rms, ctx)
     # 3. pairs of free arcs that continue each other across a junction gap
     #    (``_adjacent_arcs``) whose union is one smooth conic arc turning enough; their
     #    ellipses must fit within ADJ_RESIDUAL (the precision guard of this pass)
@@ -809,11 +782,13 @@ def _grow(member, u, ucov, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, cosmin, max_
 
 def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc_ss, min_axis, max_axis,
             min_support, max_residual, tol, cosmin, min_axis_ratio, method, edge_sigma, provisional,
-            max_reported=None, bridge=None):
+            max_reported=None, bridge=None, owned=None, avoid=(), **_):
     """Final fits of grown hypotheses; append the accepted ellipses to ``out`` (best
     supported first) and mark their edge points in ``claimed`` (both updated in place).
     ``pairs`` (H, 2): the arc pairs the hypotheses grew from, whose final ellipses must
-    cover ``bridge`` (H,) of a gap between them (see :func:`_bridge`; default PAIR_BRIDGE)."""
+    cover ``bridge`` (H,) of a gap between them (see :func:`_bridge`; default PAIR_BRIDGE).
+    ``owned``: a list that receives the gathered points of each accepted ellipse;
+    ``avoid``: ellipses not to accept again (pass 2b, :func:`_reconsider`)."""
     alen = arcs.length
     if pairs is not None and bridge is None:
         bridge = np.full(len(pairs), PAIR_BRIDGE)
@@ -940,6 +915,10 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         # of a thin line (opposite polarity, concentric, close: kept provisionally, for
         # _merge_strokes, which drops it if it is not)
         sim = [e for e in out if _similar(cen, semi, e)]
+        # (pass 2b: not the released detections again, before or after the trim)
+        if any(_similar(cen, semi, e, 0.15) or (tr is not None and _similar(tr[3], tr[4], e, 0.15))
+               for e in avoid):
+            continue
         if claimed[g].mean() > MAX_CLAIMED:
             continue
         line = bool(sim) and STROKE_SIGMAS > 0 and all(
@@ -953,6 +932,8 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         ):
             continue
         claimed[g] = True
+        if owned is not None:
+            owned.append(g)
         gr = g
         if tr is not None:  # the reported fit: without the outlying points (support:
             fk, rk, gr, cen, semi, ang = tr  # still of all the gathered points)
@@ -967,6 +948,115 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         )
         if line:
             provisional.add(id(out[-1]))
+
+
+def _pair_candidates(free, rms, ctx):
+    """The arcs of ``free`` that take part in the pairs of pass 2: arcs of at least
+    ``min_seed_points`` turning by ``PAIR_TURNING``, then the longest of the shorter ones
+    down to ``PAIR_POINTS`` points, up to ``MAX_PAIR_ARCS`` in all."""
+    arcs, arc_n = ctx["arcs"], ctx["arc_n"]
+    pair_shaped = (arcs.turning >= np.deg2rad(PAIR_TURNING)) & (rms <= ctx["max_residual"]) & free
+    cand = np.flatnonzero(pair_shaped & (arc_n >= ctx["min_seed_points"]))
+    short = np.flatnonzero(pair_shaped & (arc_n < ctx["min_seed_points"]) & (arc_n >= PAIR_POINTS))
+    if PAIR_POINTS > 0 and short.size and cand.size < MAX_PAIR_ARCS:
+        short = short[np.argsort(-arcs.length[short], kind="stable")[: MAX_PAIR_ARCS - cand.size]]
+        cand = np.sort(np.concatenate([cand, short]))
+    return cand
+
+
+def _pair_pass(free, must, arc_of, claimed, out, sx, sn, rms, ctx):
+    """Pass 2 of :func:`_grow_and_fit` on the arcs ``free``: their pairs
+    (:func:`_seed_pairs`; only those with an arc of the (A,) bool ``must``, when given),
+    grown, kept where edge points bridge a gap between the two arcs (``PAIR_BRIDGE``, or
+    ``PAIR_SHORT_BRIDGE`` with an arc of fewer than ``min_seed_points``), final-fitted and
+    accepted into ``out`` (:func:`_accept`)."""
+    ep, arcs, arc_n, tol, cosmin = ctx["ep"], ctx["arcs"], ctx["arc_n"], ctx["tol"], ctx["cosmin"]
+    min_seed_points = ctx["min_seed_points"]
+    na = len(arcs.index)
+    cand = _pair_candidates(free, rms, ctx)
+    pairs, upair = _seed_pairs(cand, sx, sn, must=None if must is None else must[cand],
+                               max_pairs=None if must is None else RECONSIDER_PAIRS, **ctx)
+    if not pairs.shape[0]:
+        return
+    member = np.zeros((pairs.shape[0], na), dtype=bool)
+    member[np.arange(pairs.shape[0]), pairs[:, 0]] = True
+    member[np.arange(pairs.shape[0]), pairs[:, 1]] = True
+    member, uu = _grow(member, upair, np.zeros(upair.shape + (6,)), sx, sn, **ctx)
+    # only pairs that growing linked by edge evidence go on to the final fits
+    okv, cen, semi, ang = _valid_ellipse(uu, ctx["min_axis"], ctx["max_axis"])
+    need = np.where(arc_n[pairs].min(-1) < min_seed_points, PAIR_SHORT_BRIDGE, PAIR_BRIDGE)
+    # (where its arcs leave the gap open, the edge points in no arc near the grown
+    # ellipse count too: a side cut into pieces shorter than min_arc_points)
+    # (one test with the loose points: adding points never lowers the coverage)
+    loose = np.flatnonzero(arc_of < 0)
+    loose_ring = _RingQuery(ep.xy[loose])
+    for k in np.flatnonzero(okv):
+        extra = []
+        if loose.size:
+            box = loose[loose_ring(cen[k], semi[k], ang[k], tol)]
+            bx, bn = ep.xy[box], ep.normal[box]
+            extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
+        pts_k = ep.xy[np.concatenate(extra + [arcs.index[a] for a in np.flatnonzero(member[k])])]
+        okv[k] = _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
+                         ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= need[k]
+    if okv.any():
+        _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], bridge=need[okv], **ctx)
+
+
+def _reconsider(out, arc_of, claimed, sx, sn, rms, ctx):
+    """Pass 2b of :func:`_grow_and_fit`: a second chance for the arcs of weakly supported
+    detections.
+
+    A wrong ellipse accepted early on part of a true one's arcs claims them, and the pairs
+    of pass 2 that would give the true ellipse need them (seed 751: a 38.6 x 22.7 fit of
+    the lower arcs of a 52 x 42.6 ellipse, support 0.23; seed 1910: a 23.5 x 10.8 fit,
+    support 0.4, on a full 14.4 x 8 ellipse and a foreign edge).  Here the detections with
+    ``support < RECONSIDER`` (not the provisional stroke copies) release their points,
+    and pass 2 runs again on the pairs with a released arc (the ``RECONSIDER_PAIRS`` best
+    determined ones), with ellipses like the released ones excluded.  A new ellipse
+    replaces the released detections that it explains (at least ``RECONSIDER_SHARE`` of
+    the gathered points of each among its own) when its support is at least
+    ``RECONSIDER_GAIN`` times theirs and it has more points than each; the other released
+    detections stay as they were.  ``out``, ``claimed`` and ``ctx["owned"]`` (the gathered
+    points of each detection) are updated in place."""
+    owned, arc_n = ctx["owned"], ctx["arc_n"]
+    na = arc_n.size
+    weak = {i for i, e in enumerate(out) if e.support < RECONSIDER and id(e) not in ctx["provisional"]}
+    if not weak:
+        return
+    base = np.zeros_like(claimed)  # the points of the detections that stay
+    for i in range(len(out)):
+        if i not in weak:
+            base[owned[i]] = True
+    free_now = np.bincount(arc_of[claimed & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
+    free = np.bincount(arc_of[base & (arc_of >= 0)], minlength=na) <= 0.5 * arc_n
+    released = free & ~free_now
+    if not released.any():
+        return
+    out2: list[DetectedEllipse] = []
+    claimed2 = base.copy()
+    ctx2 = dict(ctx, owned=[], provisional=set(), avoid=[out[i] for i in sorted(weak)])
+    _pair_pass(free, released, arc_of, claimed2, out2, sx, sn, rms, ctx2)
+    drop: set[int] = set()
+    add = []
+    for e, g in zip(out2, ctx2["owned"]):
+        if id(e) in ctx2["provisional"] or any(
+            _similar(e.center, e.semi_axes, o) for k, o in enumerate(out) if k not in weak
+        ):
+            continue
+        beaten = [i for i in sorted(weak - drop) if np.isin(owned[i], g).mean() >= RECONSIDER_SHARE]
+        if beaten and all(e.support >= RECONSIDER_GAIN * out[i].support and g.size > owned[i].size
+                          for i in beaten):
+            drop.update(beaten)
+            add.append((e, g))
+    if not add:
+        return
+    keep = [k for k in range(len(out)) if k not in drop]
+    out[:] = [out[k] for k in keep] + [e for e, _ in add]
+    owned[:] = [owned[k] for k in keep] + [g for _, g in add]
+    claimed[:] = False
+    for g in owned:
+        claimed[g] = True
 
 
 def _polarity(u: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> int:
@@ -1419,6 +1509,19 @@ PAIR_BRIDGE = 0.4
 PAIR_POINTS = 8
 MAX_PAIR_ARCS = 250
 PAIR_SHORT_BRIDGE = 0.8
+#: pass 2b (``_reconsider``): detections with support below RECONSIDER release their arcs
+#: to new pair hypotheses (the RECONSIDER_PAIRS best determined pairs with a released arc);
+#: a new ellipse replaces those of them it explains (>= RECONSIDER_SHARE of their points
+#: among its own) with RECONSIDER_GAIN times their support (0 switches the pass off).
+#: Seeds 0-1999: 751, 939, 1053 and 1910 found, one false detection fewer (1910), nothing
+#: lost; 0.3 found 751 and 939 only, a share of 0.8 not 1910 (its wrong fit has foreign
+#: points).  Coffee: its four detections below 0.5 stay; 171 pairs there took the pass to
+#: ~0.3 s of a ~1 s detection, 32 ~0.1 s (single released arcs regrown as in pass 1 found
+#: nothing more)
+RECONSIDER = 0.5
+RECONSIDER_SHARE = 0.5
+RECONSIDER_GAIN = 1.5
+RECONSIDER_PAIRS = 32
 #: the reported fit of an accepted ellipse leaves out its points with residuals above
 #: TRIM_NSIG robust standard deviations (and above TRIM_FLOOR px), unless fewer than
 #: TRIM_KEEP of the points would remain (``_trim``; 0 switches it off)
@@ -1434,7 +1537,7 @@ INTERFERENCE_KEEP = 0.5
 
 
 def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, min_axis,
-                max_axis, max_points: int = 60, **_):
+                max_axis, max_points: int = 60, must=None, max_pairs=None, **_):
     """Pairs of the arcs ``seeds`` that lie on one ellipse.
 
     Growing from one arc is greedy: the conic of a single arc is reliable only near it, so
@@ -1464,6 +1567,10 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
         As in :func:`_grow_and_fit` (``arc_ss``: per arc, points x squared RMS).
     max_points : int
         Points per arc in the union fits.
+    must : (S,) bool, optional
+        Only pairs with at least one arc where ``must`` is True (pass 2b).
+    max_pairs : int, optional
+        At most this many pairs (default ``MAX_PAIRS``).
 
     Returns
     -------
@@ -1483,6 +1590,9 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
     xt = x[:, 1:-1]
     # pairs of one polarity, tested in chunks (memory: pairs x tangents x samples)
     ii, jj = np.nonzero(np.triu(sgn[:, None] == sgn[None, :], 1))
+    if must is not None:
+        keep = must[ii] | must[jj]
+        ii, jj = ii[keep], jj[keep]
 
     def inside(i, j, tk=slice(None), sm=slice(None)):
         # every sample ``sm`` of arc j inside every tangent ``tk`` of arc i (pairs i, j)
@@ -1544,7 +1654,7 @@ def _seed_pairs(seeds, sx, sn, *, ep, arcs, arc_n, arc_ss, tol, max_residual, mi
     if sel.size == 0:
         return empty
     sel = sel[np.argsort(rel[sel], kind="stable")]
-    sel = sel[:MAX_PAIRS]
+    sel = sel[: MAX_PAIRS if max_pairs is None else max_pairs]
     return np.stack([a[sel], b[sel]], 1), up[sel]
 
 
