@@ -565,6 +565,32 @@ def test_coffee_surface(coffee):
         assert np.abs(_conic_eval(found[k].u[None], rim)[0]).max() > 10
 
 
+def test_coins_photograph():
+    """A second photograph, not tuned on: ``skimage.data.coins()`` (24 coins, gray).  Against
+    an independent reference (tests/data/coins_reference.json: scikit-image's Hough
+    circles, integer centres and radii), 23 coins are detected (centre within 4 px,
+    sqrt(a b) within 3.5 px of the radius; measured at most 3.5 and 2.4 px); the 24th
+    (row 2, left) has an arc that runs from its rim into its relief, and its pairs of rim
+    arcs miss the merge test narrowly (RMS 0.20-0.39 px against limits 0.19-0.39: the coin
+    is not quite an ellipse).  The other detections (3) lie inside coins."""
+    data = pytest.importorskip("skimage.data")
+    ref = json.loads((DATA / "coins_reference.json").read_text())["coins"]
+    found = detect_ellipses(data.coins())
+    matched, used = 0, set()
+    for c in ref:
+        cen, r = np.asarray(c["center"], float), float(c["r"])
+        ok = [k for k, e in enumerate(found) if k not in used
+              and np.hypot(*(e.center - cen)) <= 4.0 and abs(np.sqrt(np.prod(e.semi_axes)) - r) <= 3.5]
+        if ok:
+            used.add(ok[0])
+            matched += 1
+    assert matched >= 23
+    rest = [e for k, e in enumerate(found) if k not in used]
+    assert len(rest) <= 3
+    for e in rest:  # inside a coin
+        assert min(np.hypot(*(e.center - np.asarray(c["center"], float))) - c["r"] for c in ref) < 0
+
+
 # --------------------------------------------------------------------------- motorcycle pair
 @pytest.fixture(scope="module")
 def motorcycle():
