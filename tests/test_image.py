@@ -396,6 +396,66 @@ def test_thin_line_ellipses_are_reported_on_their_centre_line(width, monkeypatch
     assert all(e.stroke == 0 and np.abs(e.semi_axes - (a, b)).min() > 1.0 for e in two)
 
 
+@pytest.mark.parametrize("width", [3.0, 5.0, 6.0])
+def test_thin_line_small_ellipses(width, monkeypatch):
+    """Small ellipses (a = 12-22 px) drawn as lines up to 6 px wide (OpenCV's
+    ``thickness=3`` anti-aliased line is ~5.3 px wide) are merged on their centre line
+    within 0.06 px.  The gap between the two edges is measured along the normals
+    (``_inside_distance``); the Sampson distance of its first step overstates it inside a
+    small ellipse: with it, the 5 px lines merged 0.1-0.3 px off and the 6 px ones not at
+    all."""
+    import geomfit.image.ellipses as E
+
+    def run():
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(3):
+            a = rng.uniform(12, 22)
+            b = a * rng.uniform(0.6, 0.95)
+            c = (80 + rng.uniform(-5, 5), 60 + rng.uniform(-5, 5))
+            th = rng.uniform(-1.5, 1.5)
+            sh = [Shape("ellipse", 0.2, center=c, semi_axes=(a + width / 2, b + width / 2), angle=th),
+                  Shape("ellipse", 0.8, center=c, semi_axes=(a - width / 2, b - width / 2), angle=th)]
+            img = render((120, 160), sh, background=0.8) + 0.02 * rng.standard_normal((120, 160))
+            out.append((detect_ellipses(img), np.array([a, b]), np.array(c)))
+        return out
+
+    for found, ab, c in run():
+        assert len(found) == 1 and found[0].polarity == 1  # a dark line
+        assert np.abs(found[0].semi_axes - ab).max() < 0.06
+        assert np.hypot(*(found[0].center - c)) < 0.06
+        assert abs(found[0].stroke - max(width, 3.9)) < 0.4
+    if width >= 5:
+        monkeypatch.setattr(E._inside_distance, "__defaults__", (1,))  # the Sampson distance
+        assert any(len(f) == 2 or np.abs(f[0].semi_axes - ab).max() > 0.1 for f, ab, _ in run())
+
+
+def test_inside_distance_is_the_normal_distance():
+    """``_inside_distance`` against the exact distance to a circle and, for an ellipse,
+    against the distance to its densely sampled curve (points up to 7 px inside)."""
+    import geomfit.image.ellipses as E
+
+    r, c = 20.0, np.array([50.0, 40.0])
+    u = np.array([1.0, 0.0, 1.0, -c[0] / E.F0, -c[1] / E.F0, (c @ c - r * r) / E.F0**2])
+    phi = np.linspace(0, 2 * np.pi, 17)
+    for g in (0.5, 3.0, 6.0):
+        p = c + (r - g) * np.stack([np.cos(phi), np.sin(phi)], -1)
+        assert np.allclose(E._inside_distance(u, p), g, atol=1e-6)
+        assert np.allclose(E._inside_distance(-u, c + (r + g) * np.stack([np.cos(phi), np.sin(phi)], -1)), -g,
+                           atol=1e-6)
+    a, b = 30.0, 14.0
+    u = np.array([1 / a**2, 0.0, 1 / b**2, 0.0, 0.0, -1.0 / E.F0**2])
+    t = np.linspace(0, 2 * np.pi, 200001)
+    curve = np.stack([a * np.cos(t), b * np.sin(t)], -1)
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-1, 1, (400, 2)) * [a, b]
+    q = q[(q[:, 0] / a) ** 2 + (q[:, 1] / b) ** 2 < 1]
+    exact = np.min(np.linalg.norm(q[:, None] - curve[None], axis=-1), 1)
+    q, exact = q[exact <= 7.0], exact[exact <= 7.0]  # the gaps of _merge_strokes
+    assert len(q) > 50
+    assert np.allclose(E._inside_distance(u, q), exact, atol=2e-3)
+
+
 def test_thick_rings_keep_both_edges():
     """A ring 10 px wide is a region with two boundaries, not a line: both are reported,
     each on its own edge, with opposite polarities."""

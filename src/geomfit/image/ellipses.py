@@ -1265,6 +1265,27 @@ def _outward(u: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return nrm[0] * np.sign(u[0] + u[2])
 
 
+def _inside_distance(u: np.ndarray, pts: np.ndarray, steps: int = 10) -> np.ndarray:
+    """(K,) distances of the points ``pts`` (K, 2) to the ellipse ``u`` (their orthogonal
+    distances, positive inside), by the projection iteration of seed 000 eq. 43 with
+    ``u`` fixed.  ``steps=1`` is the Sampson distance, which overstates the distance of a
+    point inside a small ellipse: ``g (2r - g) / (2 (r - g))`` at ``g`` px inside a circle
+    of radius ``r``, 6.8 for 5.7 px at r = 21."""
+    x = np.asarray(pts, dtype=float)
+    if steps <= 1:
+        return -_conic_eval(u[None], x)[0][0] * np.sign(u[0] + u[2])
+    p = x.copy()
+    for _ in range(steps):
+        dist, gx, gy, gn = _conic_terms(u[None], p)
+        q = 2 * gn[0] * dist[0]  # the conic polynomial at p
+        g = np.stack([gx[0], gy[0]], -1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = (q + 2 * np.sum(g * (x - p), -1)) / (2 * gn[0] ** 2)
+        p = x - c[:, None] * g
+    inside = -np.sign(_conic_eval(u[None], x)[0][0]) * np.sign(u[0] + u[2])
+    return inside * np.linalg.norm(x - p, axis=-1)
+
+
 def _merge_strokes(out, ep, *, method, sigma, min_axis, max_axis, provisional=frozenset()):
     """Report an ellipse drawn as a thin line once, on the line's centre line.
 
@@ -1272,8 +1293,9 @@ def _merge_strokes(out, ep, *, method, sigma, min_axis, max_axis, provisional=fr
     pushes apart to about ``2 sigma`` even for a 1 px line: it is detected as two
     concentric ellipses, each 1.5-2 px off the line.  Two detections are the two sides of
     one line when they are concentric (centres within 1 px), their normal distance is
-    nearly constant (the outer ellipse's distances of the inner's points: median ``gap``
-    at most ``STROKE_SIGMAS * sigma``, spread within 0.5 px) and their polarities are
+    nearly constant (the distances of the inner's points to the outer ellipse along its
+    normals, :func:`_inside_distance`: median ``gap`` at most ``STROKE_SIGMAS * sigma``,
+    spread within 0.5 px) and their polarities are
     opposite (one brighter inside, the other brighter outside).  The pair is refitted on
     the points of both moved ``gap / 2`` towards each other along the normals; the
     result has ``stroke = gap``.  Regions bounded by two edges farther apart (a rim, a
@@ -1292,7 +1314,7 @@ def _merge_strokes(out, ep, *, method, sigma, min_axis, max_axis, provisional=fr
                 continue
             if np.hypot(*(ei.center - ej.center)) > 1.0:
                 continue
-            d = -_conic_eval(ej.u[None], ei.points)[0][0] * np.sign(ej.u[0] + ej.u[2])  # > 0 inside ej
+            d = _inside_distance(ej.u, ei.points)
             if not np.isfinite(d).all():
                 continue
             gap = float(np.median(d))
@@ -1436,8 +1458,9 @@ MERGE_FRAGMENTS = True
 MERGE_SCREEN = 1.5
 #: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
 #: sigmas apart are the two sides of one drawn line and are reported once, on its centre
-#: line (``_merge_strokes``; 0 switches it off).  A 1-3 px line smoothed with sigma 1.5
-#: has its edges 3.4-6.3 px apart
+#: line (``_merge_strokes``; 0 switches it off).  Smoothed with sigma 1.5, the edges of
+#: a 1, 2, 3, 4 px line are 3.3-3.4, 3.5-3.6, 3.8-3.9, 4.3-4.4 px apart, those of wider
+#: lines their width: lines up to 6.75 px wide are merged, a 7 px one is not
 STROKE_SIGMAS = 4.5
 #: an ellipse is not reported when more than this fraction of its edge points belong to
 #: ellipses already reported (better supported ones first)
