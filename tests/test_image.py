@@ -456,6 +456,36 @@ def test_inside_distance_is_the_normal_distance():
     assert np.allclose(E._inside_distance(u, q), exact, atol=2e-3)
 
 
+def _sliver_scene(noise_seed):
+    """A 47 x 19 px ellipse hidden behind a 92 x 36 px one but for an 18-point sliver of its
+    tip (about 60 degrees of its edge)."""
+    sh = [Shape("ellipse", 93 / 255, center=(264.39, 176.33), semi_axes=(46.55, 18.77),
+                angle=np.deg2rad(142.33)),
+          Shape("ellipse", 16 / 255, center=(276.74, 174.83), semi_axes=(91.76, 35.97),
+                angle=np.deg2rad(11.52))]
+    img = render((260, 400), sh, background=203.6 / 255)
+    return img + np.random.default_rng(noise_seed).normal(0, 3 / 255, img.shape)
+
+
+def test_undetermined_fits_are_not_reported(monkeypatch):
+    """The sliver of a hidden ellipse's tip fits as a small ellipse of its own (21-27 x
+    12-15 px, support 0.23-0.28) whose semi-axes have standard errors of 50-80% of
+    themselves: not reported (``MAX_REL_STD``).  A trim that takes the fit away from its
+    points (support under ``min_support`` after it) drops the detection (``TRIM_SHIFT``).
+    In both cases only the occluding ellipse is left."""
+    import geomfit.image.ellipses as E
+
+    for seed in range(8):
+        (d,) = detect_ellipses(_sliver_scene(seed))
+        assert np.abs(d.semi_axes - (91.76, 35.97)).max() < 0.3
+    monkeypatch.setattr(E, "MAX_REL_STD", 0.0)
+    monkeypatch.setattr(E, "TRIM_SHIFT", 1e9)
+    extra = [detect_ellipses(_sliver_scene(seed))[1:] for seed in range(8)]
+    assert all(len(x) == 1 for x in extra)
+    assert sum(x[0].support < 0.2 for x in extra) >= 3  # what TRIM_SHIFT removes
+    assert sum((x[0].std[2:4] > 0.5 * x[0].semi_axes).any() for x in extra) >= 3
+
+
 def test_thick_rings_keep_both_edges():
     """A ring 10 px wide is a region with two boundaries, not a line: both are reported,
     each on its own edge, with opposite polarities."""

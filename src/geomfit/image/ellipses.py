@@ -532,7 +532,9 @@ def detect_ellipses(
     little to seed), accepted only when their ellipse fits within ``ADJ_RESIDUAL``.
     Last, two detections whose centres lie inside each other's ellipse and whose union
     passes the merge test are merged into one (``_merge_fragments``: the two sides of one
-    ellipse grown apart).  The module
+    ellipse grown apart).  A detection whose fit does not determine its size (a standard
+    error of a semi-axis above ``MAX_REL_STD`` = 0.5 of it: a short arc near the tip of an
+    otherwise hidden ellipse) is not reported.  The module
     constants ``MERGE_RATIO``, ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_TURNING``, ``PAIR_STD``,
     ``PAIR_BRIDGE``, ``JOIN_GAP``, ``ADJ_RESIDUAL``, ``INTERFERENCE_SIGMAS``,
     ``GATHER_UNBIASED``, ``REGATHER``, ``MERGE_FRAGMENTS`` ... document the switches.
@@ -563,6 +565,8 @@ def detect_ellipses(
         min_seed_turning=np.deg2rad(min_seed_turning), min_seed_points=min_seed_points,
         min_axis_ratio=min_axis_ratio, method=method, edge_sigma=sigma, adjacent=adjacent,
     )
+    if MAX_REL_STD > 0:  # fits that do not determine the ellipse's size
+        found = [e for e in found if not (np.asarray(e.std[2:4]) > MAX_REL_STD * e.semi_axes).any()]
     if max_ellipses is not None:
         found = found[: int(max_ellipses)]
     if details:
@@ -921,6 +925,10 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
             continue
         if claimed[g].mean() > MAX_CLAIMED:
             continue
+        if tr is not None and _support(tr[3], tr[4], tr[5], ep.xy[g]) < min_support and not (
+            _close(tr[3], tr[4], cen, semi, TRIM_SHIFT)
+        ):
+            continue  # the trim took it elsewhere, away from its points (an unstable fit)
         line = bool(sim) and STROKE_SIGMAS > 0 and all(
             e.polarity == -pol != 0 and np.hypot(*(cen - e.center)) <= 1.0
             and np.abs(semi - e.semi_axes).max() <= STROKE_SIGMAS * edge_sigma for e in sim
@@ -1352,11 +1360,17 @@ def _inside(u: np.ndarray, p: np.ndarray) -> bool:
 
 
 def _similar(cen, semi, e: DetectedEllipse, rel: float = 0.06) -> bool:
-    """Same ellipse up to ``rel`` of its size (centre and both semi-axes)."""
-    scale = float(e.semi_axes[1])
+    """Same ellipse as ``e`` up to ``rel`` of its size (centre and both semi-axes)."""
+    return _close(cen, semi, e.center, e.semi_axes, rel)
+
+
+def _close(cen, semi, cen_ref, semi_ref, rel: float) -> bool:
+    """Centres within ``2 rel`` of the reference's minor semi-axis, semi-axes within
+    ``rel`` of its own."""
+    semi_ref = np.asarray(semi_ref, dtype=float)
     return bool(
-        np.hypot(*(np.asarray(cen) - e.center)) <= 2 * rel * scale
-        and np.all(np.abs(np.asarray(semi) - e.semi_axes) <= rel * e.semi_axes)
+        np.hypot(*(np.asarray(cen) - cen_ref)) <= 2 * rel * float(semi_ref[1])
+        and np.all(np.abs(np.asarray(semi) - semi_ref) <= rel * semi_ref)
     )
 
 
@@ -1456,6 +1470,16 @@ MERGE_FRAGMENTS = True
 #: lowers the RMS of such a fit by a few percent; the merges on coffee and 11 synthetic
 #: scenes were the same with the screen off)
 MERGE_SCREEN = 1.5
+#: a detection is not reported when the standard error of a semi-axis exceeds MAX_REL_STD
+#: times that semi-axis (0: off): a short arc near the tip of a hidden ellipse fits as an
+#: ellipse of its own, undetermined (a 21 x 12 px fit of an 18-point sliver of a 47 x 19
+#: ellipse: std 11 px and 4 px)
+MAX_REL_STD = 0.5
+#: a detection whose trimmed fit (``_trim``) covers less than ``min_support`` of the
+#: perimeter is dropped when the trim moved it by more than TRIM_SHIFT of its size
+#: (``_close``): the fit without the outliers is not the ellipse the points support
+#: (a 25 x 14 px hypothesis on a 22-point remnant became 266 x 51, support 0.03)
+TRIM_SHIFT = 0.25
 #: two concentric detections of opposite polarity at most STROKE_SIGMAS edge-detector
 #: sigmas apart are the two sides of one drawn line and are reported once, on its centre
 #: line (``_merge_strokes``; 0 switches it off).  Smoothed with sigma 1.5, the edges of
