@@ -558,8 +558,13 @@ def test_bad_files_raise_image_error(tmp_path):
         load_image(fake)
     trunc = tmp_path / "trunc.png"
     trunc.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00")
-    with pytest.raises(ImageError, match="not a readable image"):
+    with pytest.raises(ImageError, match="not a readable image") as err:
         detect_ellipses(trunc)
+    assert "pip install" not in str(err.value)  # not imageio's advice on video plugins
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    with pytest.raises(ImageError, match="empty file"):
+        load_image(empty)
 
 
 def test_missing_extra_names_the_extra(monkeypatch):

@@ -46,13 +46,20 @@ def load_image(source) -> np.ndarray:
             raise ImageError(f"{source}: is a directory, not an image")
         # imageio, scikit-image's own reader (a dependency of the extra): importing
         # skimage.io would import SciPy (skimage.color), 0.5-1 s of a cold start
+        if p.stat().st_size == 0:
+            raise ImageError(f"{source}: empty file, not an image")
         iio = require("imageio.v3")
         try:
             with warnings.catch_warnings():  # imageio tries (deprecated) plugins in turn
                 warnings.simplefilter("ignore")
                 arr = np.asarray(iio.imread(str(p)))
         except Exception as exc:  # noqa: BLE001 - every reader failure means "not an image"
-            raise ImageError(f"{source}: not a readable image ({type(exc).__name__}: {exc})") from None
+            # (imageio's first line; not its advice to install video plugins for a bad PNG)
+            why = (str(exc).strip().splitlines() or [""])[0].replace("``", "`")
+            raise ImageError(
+                f"{source}: not a readable image (corrupt, truncated or not an image format"
+                f" imageio reads; {type(exc).__name__}: {why})"
+            ) from None
         if arr.dtype == object or arr.ndim == 0:
             raise ImageError(f"{source}: not a readable image")
         if arr.ndim == 4:  # animated / multi-page: first frame
