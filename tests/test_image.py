@@ -370,6 +370,19 @@ def test_fragments_of_one_ellipse_are_merged(monkeypatch):
     assert len(near) == 2
 
 
+def _line_ellipse(rng, shape, a_range, ratio_range, shift, width, line, background):
+    """An ellipse (a, b, centre c near the image centre +- ``shift``) drawn as a line of
+    ``width`` px and intensity ``line`` on ``background``, noise 0.02."""
+    a = rng.uniform(*a_range)
+    b = a * rng.uniform(*ratio_range)
+    c = (shape[1] / 2 + rng.uniform(-shift, shift), shape[0] / 2 + rng.uniform(-shift, shift))
+    th = rng.uniform(-1.5, 1.5)
+    sh = [Shape("ellipse", line, center=c, semi_axes=(a + width / 2, b + width / 2), angle=th),
+          Shape("ellipse", background, center=c, semi_axes=(a - width / 2, b - width / 2), angle=th)]
+    img = render(shape, sh, background=background) + 0.02 * rng.standard_normal(shape)
+    return img, a, b, c
+
+
 @pytest.mark.parametrize("width", [1.0, 2.0, 3.0])
 def test_thin_line_ellipses_are_reported_on_their_centre_line(width, monkeypatch):
     """An ellipse drawn as a line 1-3 px wide: its two edges (pushed ~3.5-4 px apart by
@@ -379,13 +392,7 @@ def test_thin_line_ellipses_are_reported_on_their_centre_line(width, monkeypatch
 
     rng = np.random.default_rng(int(width))
     for _ in range(2):
-        a = rng.uniform(25, 70)
-        b = a * rng.uniform(0.45, 0.9)
-        c = (160 + rng.uniform(-10, 10), 120 + rng.uniform(-10, 10))
-        th = rng.uniform(-1.5, 1.5)
-        sh = [Shape("ellipse", 0.9, center=c, semi_axes=(a + width / 2, b + width / 2), angle=th),
-              Shape("ellipse", 0.3, center=c, semi_axes=(a - width / 2, b - width / 2), angle=th)]
-        img = render((240, 320), sh, background=0.3) + 0.02 * rng.standard_normal((240, 320))
+        img, a, b, c = _line_ellipse(rng, (240, 320), (25, 70), (0.45, 0.9), 10, width, 0.9, 0.3)
         (d,) = detect_ellipses(img)
         assert d.stroke > 0 and d.polarity == -1  # a bright line
         assert np.hypot(*(d.center - c)) < 0.1
@@ -410,13 +417,7 @@ def test_thin_line_small_ellipses(width, monkeypatch):
         rng = np.random.default_rng(0)
         out = []
         for _ in range(3):
-            a = rng.uniform(12, 22)
-            b = a * rng.uniform(0.6, 0.95)
-            c = (80 + rng.uniform(-5, 5), 60 + rng.uniform(-5, 5))
-            th = rng.uniform(-1.5, 1.5)
-            sh = [Shape("ellipse", 0.2, center=c, semi_axes=(a + width / 2, b + width / 2), angle=th),
-                  Shape("ellipse", 0.8, center=c, semi_axes=(a - width / 2, b - width / 2), angle=th)]
-            img = render((120, 160), sh, background=0.8) + 0.02 * rng.standard_normal((120, 160))
+            img, a, b, c = _line_ellipse(rng, (120, 160), (12, 22), (0.6, 0.95), 5, width, 0.2, 0.8)
             out.append((detect_ellipses(img), np.array([a, b]), np.array(c)))
         return out
 
