@@ -198,6 +198,30 @@ def test_inputs_not_mutated_and_results_consistent():
     assert np.linalg.norm(cov @ n) < 1e-8 * np.linalg.norm(cov) * np.linalg.norm(n)
 
 
+def test_F_cov_is_the_propagated_covariance_and_matches_monte_carlo():
+    """``F_cov``: the covariance of the OpenCV-convention F, propagated from ``cov`` by the
+    analytic Jacobian of ``fundamental_to_opencv`` (checked against central differences);
+    its error bars are those of 500 noisy trials (within 10%: EFNS attains the KCR bound
+    at this noise)."""
+    from geomfit.models.fundamental import fundamental_to_opencv
+
+    x1, x2 = PLANES.noisy(1.0, rng=3)
+    fit = geomfit.fit_fundamental(x1, x2)
+    h = 1e-7
+    jac = np.stack([(fundamental_to_opencv(fit.u + h * e) - fundamental_to_opencv(fit.u - h * e)).ravel()
+                    / (2 * h) for e in np.eye(9)], -1)
+    ref = jac @ fit.cov @ jac.T
+    assert np.abs(fit.F_cov - ref).max() < 1e-7 * np.abs(ref).max()
+    assert fit.F_std.shape == (3, 3) and np.allclose(fit.F_std**2, np.diag(ref).reshape(3, 3))
+    assert np.allclose(fit.to_dict()["F_std"], fit.F_std)
+    fits = geomfit.fit_fundamental(*PLANES.noisy(1.0, 500, rng=5))
+    assert fits.ok.all() and fits.F_std.shape == (500, 3, 3)
+    f = fits.F.reshape(-1, 9)
+    f = f * np.sign(f @ fit.F.ravel())[:, None]
+    pred = np.sqrt(np.median(np.diagonal(fits.F_cov, axis1=-2, axis2=-1), 0))
+    assert np.all(np.abs(f.std(0) / pred - 1) < 0.1)
+
+
 @pytest.mark.parametrize("method", ["efns", "direct"])
 def test_offset_coordinates_invariance(method):
     x1, x2 = PLANES.noisy(1.0, rng=9)

@@ -330,6 +330,35 @@ class FundamentalFit(FitResult):
         return fundamental_to_opencv(self.u, self.model.f0)
 
     @cached_property
+    def F_cov(self) -> np.ndarray:
+        """(B, 9, 9) first-order covariance of the entries of :attr:`F` (row-major),
+        propagated from :attr:`cov`: ``F = s M u / ||M u||`` with ``M`` the linear map of
+        :func:`~geomfit.models.fundamental.fundamental_to_opencv` (transpose, ``D``
+        scaling) and ``s`` its fixed sign, so ``J = s (I - f f^T) M / ||M u||``."""
+        f0 = self.model.f0
+        d = np.array([1.0, 1.0, f0])
+        # M: u (row-major Kanatani F) -> row-major D F^T D
+        m = np.zeros((9, 9))
+        for i in range(3):
+            for j in range(3):
+                m[3 * i + j, 3 * j + i] = d[i] * d[j]
+        u = np.where(np.isfinite(self.u), self.u, 0.0)
+        v = u @ m.T
+        nv = np.linalg.norm(v, axis=-1)
+        fv = np.asarray(self.F).reshape(v.shape)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.sign(np.sum(fv * v, axis=-1))
+            proj = np.eye(9) - fv[..., :, None] * fv[..., None, :]
+            jac = (s / nv)[..., None, None] * proj @ m
+            return jac @ self.cov @ np.swapaxes(jac, -1, -2)
+
+    @property
+    def F_std(self) -> np.ndarray:
+        """(B, 3, 3) standard deviations of the entries of :attr:`F` (error bars)."""
+        var = np.clip(np.diagonal(self.F_cov, axis1=-2, axis2=-1), 0, None)
+        return np.sqrt(var).reshape(var.shape[:-1] + (3, 3))
+
+    @cached_property
     def epipoles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(e1, e2)``: (B, 2) pixel coordinates of the epipoles in image 1 and image 2
         (``F e1_h = 0``, ``F^T e2_h = 0``; very large for an epipole near infinity)."""
@@ -371,6 +400,7 @@ class FundamentalFit(FitResult):
         d = super().to_dict()
         e1, e2 = self.epipoles
         d["F"] = self.F.tolist()
+        d["F_std"] = self.F_std.tolist()
         d["epipoles"] = {"image1": e1.tolist(), "image2": e2.tolist()}
         for key in ("recovered", "efns_converged"):
             if key in self._extra:

@@ -52,7 +52,7 @@ class EpipolarResult:
     inliers : (N,) bool mask over the matches
     residuals : (N,) Sampson distances (pixels) of all matches to ``F``
     status : Status
-    fit : FundamentalFit of the final refinement (``cov``, ``epipoles``, ...), or None
+    fit : FundamentalFit of the final refinement (``cov``, ``F_std``, ``epipoles``, ...), or None
     robust : str, how the inliers were found (``"geomfit.ransac_fundamental"`` or
         ``"ransac-8pt"``)
     """
@@ -86,6 +86,10 @@ class EpipolarResult:
             "n_inliers": int(self.inliers.sum()),
             "n_keypoints": list(self.matches.n_keypoints),
             "median_inlier_sampson_px": med,
+            # error bars of F (first order, from the inliers' residual noise level)
+            "F_std": (np.asarray(self.fit.F_std).tolist() if self.fit is not None
+                      else np.full((3, 3), np.nan).tolist()),
+            "sigma_px": float(self.fit.sigma) if self.fit is not None else float("nan"),
             "robust": self.robust,
         }
 
