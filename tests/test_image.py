@@ -487,6 +487,29 @@ def test_undetermined_fits_are_not_reported(monkeypatch):
     assert sum((x[0].std[2:4] > 0.5 * x[0].semi_axes).any() for x in extra) >= 3
 
 
+@pytest.mark.parametrize("gain", [0.3, 0.05])
+def test_detection_is_invariant_to_image_gain(gain):
+    """A dimmed image (all gray levels, noise included, times ``gain``: an underexposed
+    photograph, 12-bit data in a 16-bit file) gives the same ellipses: below a p1-p99
+    range of ``CONTRAST_REF`` the edge thresholds scale with the image's contrast.  With
+    fixed thresholds the 0.05 copies give no ellipse, and the 0.3 copies of seeds 0-99
+    lost 26 of 229."""
+    import geomfit.image.ellipses as E
+
+    for seed in (3, 11, 27, 40):
+        img = random_scene(seed).image
+        ref = detect_ellipses(img)
+        dim = detect_ellipses(gain * img + 0.5 * (1 - gain))
+        assert len(dim) == len(ref) >= 1
+        for a, b in zip(ref, dim):
+            assert np.hypot(*(a.center - b.center)) < 0.01
+            assert np.abs(a.semi_axes - b.semi_axes).max() < 0.01
+    if gain == 0.05:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(E, "CONTRAST_REF", 0.0)
+            assert detect_ellipses(gain * img + 0.5 * (1 - gain)) == []
+
+
 def test_thick_rings_keep_both_edges():
     """A ring 10 px wide is a region with two boundaries, not a line: both are reported,
     each on its own edge, with opposite polarities."""

@@ -469,6 +469,10 @@ def detect_ellipses(
         Canny hysteresis thresholds on the gradient magnitude, gray levels per pixel
         (images in [0, 1]; a step of contrast ``h`` has peak gradient ``h / (2.5 sigma)``:
         the defaults find steps of contrast >= ~0.075 and follow them down to ~0.03).
+        In an image of low contrast (the range between its 1st and 99th percentile gray
+        levels below ``CONTRAST_REF`` = 0.75) both are scaled by that range / 0.75, so
+        that a dimmed image (an underexposed photograph, 12-bit data in a 16-bit file)
+        gives the ellipses of the original (not with ``noise=None``).
     noise : float, "auto" or None, default "auto"
         Standard deviation of the image noise (gray levels in [0, 1]); "auto" estimates it
         (:func:`geomfit.image.edges.noise_level`).  The hysteresis thresholds are raised to
@@ -552,6 +556,11 @@ def detect_ellipses(
     if max_axis is None:
         max_axis = 2.0 * float(np.hypot(h, w))
     cosmin = float(np.cos(np.deg2rad(max_normal_angle)))
+    if CONTRAST_REF > 0 and noise is not None and gray.size:  # (None: thresholds as given)
+        lo_p, hi_p = np.percentile(gray[::2, ::2], [1.0, 99.0])
+        gain = min(1.0, float(hi_p - lo_p) / CONTRAST_REF)
+        if gain > 0:
+            low, high = low * gain, high * gain
     ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise)
     # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
     # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
@@ -1475,6 +1484,12 @@ MERGE_SCREEN = 1.5
 #: ellipse of its own, undetermined (a 21 x 12 px fit of an 18-point sliver of a 47 x 19
 #: ellipse: std 11 px and 4 px)
 MAX_REL_STD = 0.5
+#: ``low`` and ``high`` are multiplied by min(1, (p99 - p1) / CONTRAST_REF) of the gray
+#: levels (0: off): gain invariance below that range.  The synthetic scenes span 0.33-0.94
+#: (median 0.75), coffee 0.91, coins 0.76.  Seeds 0-1999: two ellipses more found, no
+#: false detection more; the same scenes times 0.3 lost 26 of 229 ellipses (seeds 0-99)
+#: without it, 1 with it
+CONTRAST_REF = 0.75
 #: a detection whose trimmed fit (``_trim``) covers less than ``min_support`` of the
 #: perimeter is dropped when the trim moved it by more than TRIM_SHIFT of its size
 #: (``_close``): the fit without the outliers is not the ellipse the points support
