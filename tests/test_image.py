@@ -510,6 +510,51 @@ def test_detection_is_invariant_to_image_gain(gain):
             assert detect_ellipses(gain * img + 0.5 * (1 - gain)) == []
 
 
+def _blurred_ellipse(blur, seed=0):
+    """A 40 x 16 px ellipse (bright on a darker background, a bar beside it), blurred by a
+    Gaussian of ``blur`` px (an out-of-focus photograph), noise 0.01."""
+    from scipy.ndimage import gaussian_filter
+
+    truth = dict(center=(101.3, 78.6), semi_axes=(40.0, 16.0), angle=0.35)
+    sh = [Shape("polygon", 0.15, vertices=np.array([[20.0, 130], [180, 140], [180, 146], [20, 136]])),
+          Shape("ellipse", 0.8, **truth)]
+    img = render((170, 210), sh, background=0.35)
+    if blur > 0:
+        img = gaussian_filter(img, blur)
+    return img + np.random.default_rng(seed).normal(0, 0.01, img.shape), truth
+
+
+@pytest.mark.parametrize("blur", [0.0, 1.5, 2.5])
+def test_edge_blur_is_measured(blur):
+    """``EdgePoints.blur``: the image's own blur from the width of the gradient peaks
+    (within 0.3 px of the applied Gaussian; under 0.5 px for a sharp rendering, whose
+    anti-aliasing is a blur of its own)."""
+    from geomfit.image.edges import edge_points
+
+    img, _ = _blurred_ellipse(blur)
+    b = edge_points(img, noise="auto").blur
+    assert (b < 0.5) if blur == 0 else (abs(b - blur) < 0.3)
+
+
+@pytest.mark.parametrize("blur, tol, without", [(1.5, 0.05, 0.08), (2.5, 0.12, 0.2)])
+def test_blurred_image_semi_axes_unbiased(blur, tol, without, monkeypatch):
+    """Smoothing moves a curved edge towards its centre of curvature by ``S^2 kappa / 2``;
+    in a blurred image ``S^2`` is the detector's ``sigma^2`` plus the blur's square.  With
+    the measured blur in the correction, the 40 x 16 px ellipse comes out within 0.04 px
+    at a blur of 1.5 px and 0.1 px at 2.5 (there the first-order shift over-corrects the
+    tips, where ``S kappa`` is 0.45); with the detector's sigma alone its major semi-axis
+    was 0.1 and 0.26 px short."""
+    import geomfit.image.edges as ED
+
+    img, truth = _blurred_ellipse(blur)
+    (d,) = detect_ellipses(img)
+    assert np.abs(d.semi_axes - truth["semi_axes"]).max() < tol
+    assert np.hypot(*(d.center - truth["center"])) < 0.05
+    monkeypatch.setattr(ED, "BLUR_MIN_POINTS", 10**9)  # no blur estimate
+    (d0,) = detect_ellipses(img)
+    assert (truth["semi_axes"] - d0.semi_axes).max() > without
+
+
 def test_thick_rings_keep_both_edges():
     """A ring 10 px wide is a region with two boundaries, not a line: both are reported,
     each on its own edge, with opposite polarities."""

@@ -45,6 +45,10 @@ class EdgePoints:
         where that noise raised the hysteresis thresholds (a noise-limited image), else 0.
     sigma : float
         Smoothing of the edge detector (pixels).
+    blur : float
+        Estimated blur of the image's edges (pixels, a Gaussian's standard deviation)
+        before the detector's smoothing, from the width of the gradient peaks across the
+        strongest edges (:func:`edge_blur`); 0 for a sharp image.
     """
 
     xy: np.ndarray
@@ -56,6 +60,7 @@ class EdgePoints:
     # limits, are exactly inactive at low noise)
     grad_noise: float = 0.0
     sigma: float = 0.0
+    blur: float = 0.0
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
@@ -168,8 +173,40 @@ def edge_points(
     xy = np.stack([c + delta * nx, r + delta * ny], -1)
     return EdgePoints(
         xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
-        grad_noise=float(gstd), sigma=float(sigma),
+        grad_noise=float(gstd), sigma=float(sigma), blur=edge_blur(m0, mp, mm, sigma),
     )
+
+
+#: :func:`edge_blur`: the measured peak width is BLUR_K times the true one (bilinear
+#: sampling at +-1 px of a sampled Gaussian-derivative response: 0.94-0.97 on rendered
+#: anti-aliased scenes blurred by 0-2.5 px); fewer than BLUR_MIN_POINTS strong edge
+#: points give no estimate (0)
+BLUR_K = 0.96
+BLUR_MIN_POINTS = 50
+
+
+def edge_blur(m0: np.ndarray, mp: np.ndarray, mm: np.ndarray, sigma: float) -> float:
+    """Blur of an image's edges before smoothing, from the gradient peaks across them.
+
+    Across a step edge blurred by a Gaussian of ``s`` and smoothed by the detector's
+    ``sigma``, the gradient magnitude is a Gaussian of ``S^2 = s^2 + sigma^2 + 1/12``
+    (the pixel's box): the magnitudes ``mp``, ``mm`` one pixel on either side of the peak
+    ``m0`` give ``S^2 = -1 / (2 ln((mp + mm) / (2 m0)))``.  The median over the stronger
+    half of the edge points, corrected by ``BLUR_K``, gives ``s`` (0 when the image is as
+    sharp as its pixels, or with fewer than ``BLUR_MIN_POINTS`` points).  Used to widen the
+    curvature-bias correction of the final fits (``sigma^2 -> sigma^2 + s^2``).
+    """
+    if m0.size < BLUR_MIN_POINTS:
+        return 0.0
+    strong = m0 >= np.median(m0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (mp[strong] + mm[strong]) / (2.0 * m0[strong])
+        s2 = -1.0 / (2.0 * np.log(q))
+    s2 = s2[np.isfinite(s2) & (q > 0) & (q < 1)]
+    if s2.size < BLUR_MIN_POINTS:
+        return 0.0
+    b2 = float(np.median(s2)) / BLUR_K**2 - sigma * sigma - 1.0 / 12.0
+    return float(np.sqrt(b2)) if b2 > 0 else 0.0
 
 
 def _links(ep: EdgePoints, max_angle: float) -> tuple[np.ndarray, np.ndarray]:

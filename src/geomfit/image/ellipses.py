@@ -833,7 +833,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
     good0 = fit0.ok & _valid_conic(fit0.u, min_axis, max_axis) & (rms0 <= limit)
     u = np.where(good0[:, None], fit0.u, u)
     if GATHER_UNBIASED and not good0.all():  # ... or on the points moved by the curvature bias
-        fitc = _fit_batch(_unbiased(pts, fit0.u, edge_sigma), wts, "hyper_ls")
+        fitc = _fit_batch(_unbiased(pts, fit0.u, np.hypot(edge_sigma, ep.blur)), wts, "hyper_ls")
         rmsc = _rms(np.where(np.isfinite(fitc.residuals), fitc.residuals, 0.0), wts)
         rescued = ~good0 & fitc.ok & _valid_conic(fitc.u, min_axis, max_axis) & (rmsc <= limit)
         u = np.where(rescued[:, None], fitc.u, u)
@@ -1195,10 +1195,11 @@ def _correlation_length(sigma: float) -> float:
 
 
 class _XY:
-    """Stand-in for :class:`EdgePoints` where only ``xy`` is used."""
+    """Stand-in for :class:`EdgePoints` where only ``xy`` (and ``blur``) are used."""
 
-    def __init__(self, xy):
+    def __init__(self, xy, blur: float = 0.0):
         self.xy = xy
+        self.blur = blur
 
 
 def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual, min_axis_ratio,
@@ -1243,7 +1244,7 @@ def _merge_fragments(out, ep, *, method, sigma, min_axis, max_axis, max_residual
         # union's bias-corrected points far above the limit cannot pass after FNS
         # (concentric rims: each contains the other's centre); FNS only for the others
         pts, wts = _padded(groups, allxy)
-        pts = _unbiased(pts, _fit_batch(pts, wts, "hyper_ls").u, sigma)
+        pts = _unbiased(pts, _fit_batch(pts, wts, "hyper_ls").u, np.hypot(sigma, ep.blur))
         f2 = _fit_batch(pts, wts, "hyper_ls")
         r2 = _rms(np.where(np.isfinite(f2.residuals), f2.residuals, 0.0), wts)
         keep = [k for k in range(len(cand)) if np.isfinite(r2[k]) and r2[k] <= MERGE_SCREEN * limits[k]]
@@ -1346,7 +1347,7 @@ def _merge_strokes(out, ep, *, method, sigma, min_axis, max_axis, provisional=fr
         ei, ej = out[i], out[j]
         xy = np.concatenate([ei.points + 0.5 * gap * _outward(ei.u, ei.points),
                              ej.points - 0.5 * gap * _outward(ej.u, ej.points)])
-        fit, resid = _final_fit([np.arange(len(xy))], _XY(xy), method, sigma)
+        fit, resid = _final_fit([np.arange(len(xy))], _XY(xy, ep.blur), method, sigma)
         okv, cen, semi, ang = _valid_ellipse(np.asarray(fit.u), min_axis, max_axis)
         if not (okv[0] and bool(fit.ok[0])):
             continue
@@ -1392,10 +1393,12 @@ def _final_fit(groups, ep, method, sigma):
     Gaussian smoothing moves the gradient maximum of a curved edge towards its centre of
     curvature by that amount (first order in ``sigma kappa``), which otherwise shrinks
     elongated ellipses along their major axis (~0.1 px at a/b = 2, a = 60, sigma = 1.5).
+    In a blurred image the blur adds to the smoothing: ``sigma^2 + ep.blur^2``
+    (:func:`geomfit.image.edges.edge_blur`).
     """
     pts, wts = _padded(groups, ep.xy)
     fit1 = _fit_batch(pts, wts, "hyper_ls")
-    pts = _unbiased(pts, fit1.u, sigma)
+    pts = _unbiased(pts, fit1.u, np.hypot(sigma, ep.blur))  # the image's own blur too
     fit = _fit_batch(pts, wts, method)
     return fit, _rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), wts)
 
