@@ -1,7 +1,7 @@
 """Speed of geomfit.image on the issue-7 examples (and its accuracy on synthetic scenes).
 
 Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 0]
-                                       [--jobs 1] [--list] [--no-timing]
+                                       [--jobs 1] [--list] [--no-timing] [--variant V]
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
@@ -13,7 +13,11 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
   scoring of the tests).  ``--first-seed 200 --scenes 200`` scores held-out scenes;
   ``--list`` names every miss, false detection and full ellipse outside the issue's
   tolerances (centre or semi-axes 0.5 px, angle 1 degree); ``--jobs`` runs scenes in
-  parallel processes (the time per image is then per process).
+  parallel processes (the time per image is then per process).  ``--variant`` degrades
+  each scene first, as photographs are: ``blur1.5`` / ``blur2.5`` (Gaussian blur of that
+  many px, out of focus), ``dim0.3`` (gray levels and noise times 0.3 about 0.5:
+  underexposed), ``jpeg50`` (JPEG at quality 50), ``shading`` (illumination 0.6-1.4x
+  across the image).
 """
 
 from __future__ import annotations
@@ -52,13 +56,42 @@ COLD = {
 }
 
 
-def _scene(seed: int):
+VARIANTS = ("none", "blur1.5", "blur2.5", "dim0.3", "jpeg50", "shading")
+
+
+def degrade(img: np.ndarray, variant: str) -> np.ndarray:
+    """The scene image as a photograph might have it (see ``--variant``)."""
+    if variant == "none":
+        return img
+    if variant.startswith("blur"):
+        from geomfit.image._ndi import gaussian_filter
+
+        return gaussian_filter(img, float(variant[4:]), (0, 0))
+    if variant == "dim0.3":
+        return 0.5 + 0.3 * (img - 0.5)
+    if variant == "jpeg50":
+        import io
+
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray((np.clip(img, 0, 1) * 255).round().astype(np.uint8)).save(buf, "JPEG", quality=50)
+        return np.asarray(Image.open(buf), dtype=float) / 255.0
+    if variant == "shading":
+        h, w = img.shape
+        yy, xx = np.mgrid[:h, :w]
+        return img * (0.6 + 0.8 * (xx / w) * (0.5 + yy / h) / 1.5)
+    raise ValueError(f"unknown variant {variant!r}")
+
+
+def _scene(seed: int, variant: str = "none"):
     from geomfit.image import detect_ellipses
     from geomfit.image.synthetic import random_scene, score_detections
 
     sc = random_scene(seed)
+    img = degrade(sc.image, variant)
     t0 = time.perf_counter()
-    det = detect_ellipses(sc.image)
+    det = detect_ellipses(img)
     dt = time.perf_counter() - t0
     score = score_detections(sc, det)
     n90 = sum(t.visible_deg >= 90 for t in sc.ellipses)
@@ -78,6 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--list", action="store_true", help="name each miss, false detection, accuracy failure")
     ap.add_argument("--no-timing", action="store_true", help="skip the coffee / motorcycle timings")
+    ap.add_argument("--variant", choices=VARIANTS, default="none", help="degrade the synthetic scenes")
     args = ap.parse_args(argv)
 
     if not args.no_timing:
@@ -89,9 +123,9 @@ def main(argv=None) -> int:
         from multiprocessing import Pool
 
         with Pool(args.jobs) as pool:
-            results = pool.map(_scene, seeds)
+            results = pool.starmap(_scene, [(s, args.variant) for s in seeds])
     else:
-        results = [_scene(s) for s in seeds]
+        results = [_scene(s, args.variant) for s in seeds]
     tp = fp = n90 = found90 = 0
     errs, total = [], 0.0
     for seed, dt, score, n, info in results:
@@ -109,7 +143,8 @@ def main(argv=None) -> int:
                     print(f"seed {seed}: full #{i} off: centre {ce:.2f} px, semi-axes {ae:.2f} px, "
                           f"angle {ang:.2f} deg (b/a {ratio:.2f})")
     errs = np.array(errs).reshape(-1, 4)
-    print(f"\nsynthetic 240x320 scenes {seeds.start}..{seeds.stop - 1}: "
+    print(f"\nsynthetic 240x320 scenes {seeds.start}..{seeds.stop - 1}"
+          f"{'' if args.variant == 'none' else ' (' + args.variant + ')'}: "
           f"{total / args.scenes * 1000:.0f} ms per image")
     print(f"precision {tp}/{tp + fp} = {tp / max(tp + fp, 1):.3f}; recall (>= 90 deg visible) "
           f"{found90}/{n90}")
