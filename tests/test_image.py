@@ -919,6 +919,33 @@ def test_cli_detect_noise_option(parser, tmp_path, capsys):
             args.func(args)
 
 
+def test_cli_detect_axis_options(parser, tmp_path, capsys):
+    """``--min-axis`` / ``--max-axis`` reach the detector (small markers need a lower
+    ``min_axis``); nonsense values are a CLI error."""
+    from geomfit.cli._io import CliError
+
+    skio = pytest.importorskip("skimage.io")
+    sh = [Shape("ellipse", 0.9, center=(60.3, 50.2), semi_axes=(9.0, 4.5), angle=0.3),
+          Shape("ellipse", 0.1, center=(170.6, 70.4), semi_axes=(40.0, 25.0), angle=-0.4)]
+    img = render((140, 240), sh, background=0.5) + np.random.default_rng(0).normal(0, 0.01, (140, 240))
+    path = tmp_path / "markers.png"
+    skio.imsave(path, (np.clip(img, 0, 1) * 255).astype(np.uint8), check_contrast=False)
+
+    def minor_axes(*opts):
+        args = parser.parse_args(["detect", str(path), "--json", *opts])
+        assert args.func(args) == 0
+        return np.sort([e["semi_axes"][1] for e in json.loads(capsys.readouterr().out)["ellipses"]])
+
+    assert np.allclose(minor_axes(), [25.0], atol=0.2)  # b = 4.5 < the default min_axis 6
+    assert np.allclose(minor_axes("--min-axis", "3"), [4.5, 25.0], atol=0.2)
+    assert np.allclose(minor_axes("--min-axis", "3", "--max-axis", "20"), [4.5], atol=0.2)
+    for opts in (["--min-axis", "0"], ["--max-axis", "-5"], ["--min-axis", "nan"],
+                 ["--min-axis", "30", "--max-axis", "20"]):
+        args = parser.parse_args(["detect", str(path), *opts])
+        with pytest.raises(CliError):
+            args.func(args)
+
+
 def test_cli_demo_falls_back_without_extra(parser, monkeypatch, capsys):
     from geomfit.image import _deps
 

@@ -39,6 +39,10 @@ def add_parsers(sub) -> None:
                    "raises the edge thresholds on noisy images) or 'none' (fixed thresholds)")
     p.add_argument("--min-support", type=float, default=None,
                    help="smallest covered fraction of the perimeter (default 0.2)")
+    p.add_argument("--min-axis", type=float, default=None,
+                   help="smallest semi-minor axis in pixels (default 6; 3 for small markers)")
+    p.add_argument("--max-axis", type=float, default=None,
+                   help="largest semi-major axis in pixels (default: twice the image diagonal)")
     p.add_argument("--max-ellipses", type=int, default=None, help="report at most this many")
     p.add_argument("--method", default=None, help="conic method of the final fit (default fns)")
     p.set_defaults(func=run_detect)
@@ -99,6 +103,14 @@ def _detect_and_report(img, name: str, args) -> int:
         if not 0 <= args.min_support <= 1:
             raise CliError("--min-support must be in [0, 1]")
         kw["min_support"] = args.min_support
+    for name in ("min_axis", "max_axis"):
+        v = getattr(args, name, None)
+        if v is not None:
+            if not 0 < v < float("inf"):
+                raise CliError(f"--{name.replace('_', '-')} must be a positive number of pixels")
+            kw[name] = v
+    if "min_axis" in kw and "max_axis" in kw and kw["min_axis"] > kw["max_axis"]:
+        raise CliError("--min-axis must not exceed --max-axis")
     if getattr(args, "max_ellipses", None) is not None:
         kw["max_ellipses"] = args.max_ellipses
     if getattr(args, "method", None):
@@ -223,6 +235,7 @@ def run_demo(args) -> int:
     # to the synthetic demo: the photograph runs with the detector's defaults
     det_args = argparse.Namespace(
         out=getattr(args, "out", None) or DEMO_OUT, json=bool(getattr(args, "json", False)),
-        points=False, sigma=None, noise=None, min_support=None, max_ellipses=None, method=None,
+        points=False, sigma=None, noise=None, min_support=None, min_axis=None, max_axis=None,
+        max_ellipses=None, method=None,
     )
     return _detect_and_report(img, "skimage.data.coffee()", det_args)
