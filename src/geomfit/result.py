@@ -335,13 +335,10 @@ class FundamentalFit(FitResult):
         propagated from :attr:`cov`: ``F = s M u / ||M u||`` with ``M`` the linear map of
         :func:`~geomfit.models.fundamental.fundamental_to_opencv` (transpose, ``D``
         scaling) and ``s`` its fixed sign, so ``J = s (I - f f^T) M / ||M u||``."""
-        f0 = self.model.f0
-        d = np.array([1.0, 1.0, f0])
-        # M: u (row-major Kanatani F) -> row-major D F^T D
-        m = np.zeros((9, 9))
-        for i in range(3):
-            for j in range(3):
-                m[3 * i + j, 3 * j + i] = d[i] * d[j]
+        from .models.fundamental import _opencv_unnormalized
+
+        # M: u -> row-major D F^T D, column k the image of the k-th unit vector
+        m = _opencv_unnormalized(np.eye(9), self.model.f0).reshape(9, 9).T
         u = np.where(np.isfinite(self.u), self.u, 0.0)
         v = u @ m.T
         nv = np.linalg.norm(v, axis=-1)

@@ -44,10 +44,10 @@ def load_image(source) -> np.ndarray:
             raise ImageError(f"{source}: no such file")
         if p.is_dir():
             raise ImageError(f"{source}: is a directory, not an image")
-        # imageio, scikit-image's own reader (a dependency of the extra): importing
-        # skimage.io would import SciPy (skimage.color), 0.5-1 s of a cold start
         if p.stat().st_size == 0:
             raise ImageError(f"{source}: empty file, not an image")
+        # imageio, scikit-image's own reader (a dependency of the extra): importing
+        # skimage.io would import SciPy (skimage.color), 0.5-1 s of a cold start
         iio = require("imageio.v3")
         try:
             with warnings.catch_warnings():  # imageio tries (deprecated) plugins in turn

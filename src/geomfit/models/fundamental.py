@@ -104,12 +104,17 @@ def fundamental_to_opencv(u: np.ndarray, f0: float = 600.0) -> np.ndarray:
     its entry of largest magnitude positive (the sign of ``F`` is arbitrary).
     NaN in, NaN out.  Example: see the module docstring.
     """
-    fm = fundamental_matrix(u)
-    d = np.array([1.0, 1.0, f0])
-    fcv = d[:, None] * np.swapaxes(fm, -1, -2) * d[None, :]
+    fcv = _opencv_unnormalized(u, f0)
     with np.errstate(invalid="ignore", divide="ignore"):
         fcv = fcv / np.linalg.norm(fcv, axis=(-1, -2), keepdims=True)
     return _sign_fix(fcv)
+
+
+def _opencv_unnormalized(u: np.ndarray, f0: float) -> np.ndarray:
+    """``D F^T D`` (..., 3, 3) of Kanatani's ``u``: :func:`fundamental_to_opencv` before its
+    normalization (linear in ``u``)."""
+    d = np.array([1.0, 1.0, f0])
+    return d[:, None] * np.swapaxes(fundamental_matrix(u), -1, -2) * d[None, :]
 
 
 def fundamental_from_opencv(fcv: np.ndarray, f0: float = 600.0) -> np.ndarray:
