@@ -48,6 +48,12 @@ COLD = {
         "search_locations[0], 'data', 'coffee.png'); e=detect_ellipses(load_image(f)); "
         "print(time.perf_counter()-t)"
     ),
+    "detect coffee, one scale": (
+        "import time; t=time.perf_counter(); import importlib.util, os; from geomfit.image import "
+        "detect_ellipses, load_image; f=os.path.join(importlib.util.find_spec('skimage').submodule_"
+        "search_locations[0], 'data', 'coffee.png'); e=detect_ellipses(load_image(f), fine=False); "
+        "print(time.perf_counter()-t)"
+    ),
     "epipolar motorcycle": (
         "import time; t=time.perf_counter(); import skimage.data; from geomfit.image import "
         "epipolar_geometry; l,r,_=skimage.data.stereo_motorcycle(); "
@@ -165,17 +171,20 @@ def timings(repeat: int) -> None:
     coffee = skimage.data.coffee()
     left, right, _ = skimage.data.stereo_motorcycle()
     found = detect_ellipses(coffee)
+    found1 = detect_ellipses(coffee, fine=False)
     res = epipolar_geometry(left, right)
     t_det = best_time(lambda: detect_ellipses(coffee), repeat)
+    t_det1 = best_time(lambda: detect_ellipses(coffee, fine=False), repeat)
     t_epi = best_time(lambda: epipolar_geometry(left, right), repeat)
-    print(f"{'task':<24}{'warm (s)':>10}{'cold (s)':>10}  result")
+    print(f"{'task':<26}{'warm (s)':>10}{'cold (s)':>10}  result")
     for name, warm, note in (
         ("detect coffee", t_det, f"{len(found)} ellipses"),
+        ("detect coffee, one scale", t_det1, f"{len(found1)} ellipses (fine=False)"),
         ("epipolar motorcycle", t_epi, f"{len(res.matches)} matches, {int(res.inliers.sum())} inliers"),
     ):
         out = subprocess.run([sys.executable, "-c", COLD[name]], capture_output=True, text=True)
         cold = float(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else float("nan")
-        print(f"{name:<24}{warm:>10.2f}{cold:>10.2f}  {note}")
+        print(f"{name:<26}{warm:>10.2f}{cold:>10.2f}  {note}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from geomfit.image import (
     match_features,
 )
 from geomfit.image.edges import EdgePoints, join_chains
-from geomfit.image.ellipses import _conic_eval
+from geomfit.image.ellipses import _conic_eval, _similar
 from geomfit.image.synthetic import Shape, random_scene, render, score_detections, truth_of
 
 DATA = Path(__file__).parent / "data"
@@ -108,9 +108,9 @@ def test_weak_detections_release_their_arcs(monkeypatch):
     assert s.false_positives == 0 and not s.missed
     (err,) = [e for e in s.errors if e[0] == 2]  # the full ellipse, to the issue's tolerances
     assert err[1] < 0.5 and err[2] < 0.5 and err[3] < 1.0, err
-    monkeypatch.setattr(E, "RECONSIDER", 0.0)
-    assert score_detections(s751, detect_ellipses(s751.image)).missed == [0]
-    s = score_detections(s1910, detect_ellipses(s1910.image))
+    monkeypatch.setattr(E, "RECONSIDER", 0.0)  # (at one scale: the fine pass finds 1910's)
+    assert score_detections(s751, detect_ellipses(s751.image, fine=False)).missed == [0]
+    s = score_detections(s1910, detect_ellipses(s1910.image, fine=False))
     assert s.missed == [2] and s.false_positives == 1
 
 
@@ -466,6 +466,25 @@ def _sliver_scene(noise_seed):
                 angle=np.deg2rad(11.52))]
     img = render((260, 400), sh, background=203.6 / 255)
     return img + np.random.default_rng(noise_seed).normal(0, 3 / 255, img.shape)
+
+
+@pytest.mark.parametrize("seed, index", [(116, 0), (406, 0), (761, 1)])
+def test_fine_pass_finds_ellipses_next_to_other_edges(seed, index):
+    """Where another edge runs 2-4 px from an ellipse's boundary, the two merge at the
+    default smoothing (1.5 px) and the ellipse's arcs do not group; the second pass at
+    2/3 of it (``fine=True``, the default) finds the ellipse (144, 106 and 122 degrees
+    visible), adds nothing false, and reports no ellipse twice."""
+    scene = random_scene(seed)
+    one = score_detections(scene, detect_ellipses(scene.image, fine=False))
+    assert index in one.missed
+    found = detect_ellipses(scene.image)
+    both = score_detections(scene, found)
+    assert not both.missed and both.false_positives == 0
+    for i, e in enumerate(found):
+        assert not any(_similar(e.center, e.semi_axes, f, 0.1) for f in found[i + 1:])
+    t = scene.ellipses[index]
+    (e,) = [e for e in found if np.hypot(*(e.center - t.center)) < 0.25 * t.semi_axes[0]]
+    assert np.abs(e.semi_axes - t.semi_axes).max() < 0.15 * t.semi_axes[1]
 
 
 def test_undetermined_fits_are_not_reported(monkeypatch):
@@ -939,6 +958,7 @@ def test_cli_detect_axis_options(parser, tmp_path, capsys):
     assert np.allclose(minor_axes(), [25.0], atol=0.2)  # b = 4.5 < the default min_axis 6
     assert np.allclose(minor_axes("--min-axis", "3"), [4.5, 25.0], atol=0.2)
     assert np.allclose(minor_axes("--min-axis", "3", "--max-axis", "20"), [4.5], atol=0.2)
+    assert np.allclose(minor_axes("--one-scale"), [25.0], atol=0.2)
     for opts in (["--min-axis", "0"], ["--max-axis", "-5"], ["--min-axis", "nan"],
                  ["--min-axis", "30", "--max-axis", "20"]):
         args = parser.parse_args(["detect", str(path), *opts])

@@ -45,6 +45,9 @@ def add_parsers(sub) -> None:
                    help="largest semi-major axis in pixels (default: twice the image diagonal)")
     p.add_argument("--max-ellipses", type=int, default=None, help="report at most this many")
     p.add_argument("--method", default=None, help="conic method of the final fit (default fns)")
+    p.add_argument("--one-scale", action="store_true",
+                   help="no second pass at 2/3 of the edge smoothing (about twice as fast; "
+                   "misses ellipses whose edges run 2-4 px from another edge)")
     p.set_defaults(func=run_detect)
 
     q = sub.add_parser(
@@ -113,6 +116,8 @@ def _detect_and_report(img, name: str, args) -> int:
         raise CliError("--min-axis must not exceed --max-axis")
     if getattr(args, "max_ellipses", None) is not None:
         kw["max_ellipses"] = args.max_ellipses
+    if getattr(args, "one_scale", False):
+        kw["fine"] = False
     if getattr(args, "method", None):
         from ..methods._registry import get_method
 
@@ -236,6 +241,6 @@ def run_demo(args) -> int:
     det_args = argparse.Namespace(
         out=getattr(args, "out", None) or DEMO_OUT, json=bool(getattr(args, "json", False)),
         points=False, sigma=None, noise=None, min_support=None, min_axis=None, max_axis=None,
-        max_ellipses=None, method=None,
+        max_ellipses=None, method=None, one_scale=False,
     )
     return _detect_and_report(img, "skimage.data.coffee()", det_args)

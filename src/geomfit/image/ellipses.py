@@ -169,9 +169,9 @@ def _conic_terms(u: np.ndarray, x: np.ndarray):
 
 
 def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: np.ndarray,
-              tol: float, cosmin: float) -> np.ndarray:
-    """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` of
-    their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
+              tol: float | np.ndarray, cosmin: float) -> np.ndarray:
+    """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` (a
+    float, or one per conic) of their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
     normal (Sampson distance and angle as in :func:`_conic_eval`; a vanishing gradient
     fails).  ``u`` is (6, P), one conic per column, and the points (K, P): the long axis
     last keeps numpy's inner loops long (3x faster than (P, K) with K = 12)."""
@@ -451,6 +451,7 @@ def detect_ellipses(
     min_axis_ratio: float = DEFAULTS["min_axis_ratio"],
     method: str = DEFAULTS["method"],
     max_ellipses: int | None = None,
+    fine: bool = True,
     details: bool = False,
 ) -> list[DetectedEllipse]:
     """Detect ellipses in an image.
@@ -514,6 +515,12 @@ def detect_ellipses(
         guaranteed-ellipse fit (:func:`geomfit.fit_ellipse`).
     max_ellipses : int, optional
         Keep at most this many (best supported first).
+    fine : bool, default True
+        Also look at the finer scale ``FINE_SCALE * sigma`` (1.0 px by default) for
+        ellipses that the detection at ``sigma`` missed, where their edges merge with
+        another edge 2-4 px away (see :func:`_fine_pass`; not in noise-limited images).
+        Reported only when well supported, well fitted and well determined.  About
+        doubles the time; False: one scale only.
     details : bool
         Return a :class:`Detection` (a list with ``.edges`` and ``.arcs`` attached).
 
@@ -538,7 +545,12 @@ def detect_ellipses(
     passes the merge test are merged into one (``_merge_fragments``: the two sides of one
     ellipse grown apart).  A detection whose fit does not determine its size (a standard
     error of a semi-axis above ``MAX_REL_STD`` = 0.5 of it: a short arc near the tip of an
-    otherwise hidden ellipse) is not reported.  The module
+    otherwise hidden ellipse) is not reported.  Then (``fine``) the same detection runs
+    at ``FINE_SCALE * sigma`` on the edge points that no reported ellipse explains, for
+    ellipses whose boundary runs 2-4 px from another edge (the two edges merge into one
+    gradient ridge at ``sigma`` and the ellipse's arcs do not group); its ellipses are
+    reported when well supported (``FINE_SUPPORT``), fitted (``FINE_RESIDUAL``) and
+    determined (``FINE_REL_STD``).  The module
     constants ``MERGE_RATIO``, ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_TURNING``, ``PAIR_STD``,
     ``PAIR_BRIDGE``, ``JOIN_GAP``, ``ADJ_RESIDUAL``, ``INTERFERENCE_SIGMAS``,
     ``GATHER_UNBIASED``, ``REGATHER``, ``MERGE_FRAGMENTS`` ... document the switches.
@@ -561,26 +573,86 @@ def detect_ellipses(
         gain = min(1.0, float(hi_p - lo_p) / CONTRAST_REF)
         if gain > 0:
             low, high = low * gain, high * gain
-    ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise)
-    # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
-    # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
-    join = JOIN_GAP > 0
-    chains = edge_chains(ep, min_length=min(JOIN_MIN, min_arc_points) if join else min_arc_points)
-    arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_points=min_arc_points)
-    adjacent = _adjacent_arcs(ep, arcs, chains, min_arc_points) if join else None
-    found = _grow_and_fit(
-        ep, arcs, min_axis=min_axis, max_axis=max_axis, min_support=min_support,
-        max_residual=max_residual, tol=tol, cosmin=cosmin,
-        min_seed_turning=np.deg2rad(min_seed_turning), min_seed_points=min_seed_points,
-        min_axis_ratio=min_axis_ratio, method=method, edge_sigma=sigma, adjacent=adjacent,
+    settings = dict(
+        min_axis=min_axis, max_axis=max_axis, min_support=min_support, max_residual=max_residual,
+        tol=tol, cosmin=cosmin, min_seed_turning=np.deg2rad(min_seed_turning),
+        min_seed_points=min_seed_points, min_axis_ratio=min_axis_ratio, method=method,
     )
+    ep, arcs, found = _detect_at(gray, sigma, low, high, noise, min_arc_points, settings)
     if MAX_REL_STD > 0:  # fits that do not determine the ellipse's size
         found = [e for e in found if not (np.asarray(e.std[2:4]) > MAX_REL_STD * e.semi_axes).any()]
+    if fine and FINE_SCALE > 0 and ep.grad_noise == 0:
+        found = found + _fine_pass(gray, found, sigma * FINE_SCALE, low, high, noise, min_arc_points, settings)
+        found.sort(key=lambda e: -e.support * e.perimeter)
     if max_ellipses is not None:
         found = found[: int(max_ellipses)]
     if details:
         return Detection(found, edges=ep, arcs=arcs)
     return found
+
+
+def _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, preclaim=None, join=True):
+    """Edges at scale ``sigma``, their arcs, and the ellipses grown from them
+    (:func:`_grow_and_fit`); ``preclaim(ep)`` gives the edge points already explained
+    (the fine pass), ``join=False`` leaves out the third pass (adjacent arcs)."""
+    ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise)
+    # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
+    # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
+    join = join and JOIN_GAP > 0
+    chains = edge_chains(ep, min_length=min(JOIN_MIN, min_arc_points) if join else min_arc_points)
+    arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_points=min_arc_points)
+    adjacent = _adjacent_arcs(ep, arcs, chains, min_arc_points) if join else None
+    found = _grow_and_fit(ep, arcs, **settings, edge_sigma=sigma, adjacent=adjacent,
+                          preclaimed=None if preclaim is None else preclaim(ep))
+    return ep, arcs, found
+
+
+def _explained(found: list[DetectedEllipse], xy: np.ndarray, normal: np.ndarray | None, tol: float,
+               cosmin: float) -> np.ndarray:
+    """Bool (M,): the points ``xy`` within Sampson distance ``tol`` of one of the ellipses
+    ``found`` (with edge normals ``normal`` within ``arccos(cosmin)`` of its normal; None:
+    any direction); for a thin line (``stroke`` > 0), within ``tol`` of either of its two
+    edges."""
+    hit = np.zeros(xy.shape[0], dtype=bool)
+    if not found or not xy.shape[0]:
+        return hit
+    u = np.stack([e.u for e in found], -1)  # (6, P)
+    reach = tol + 0.5 * np.array([e.stroke for e in found])  # (P,)
+    px, py = xy[:, :1], xy[:, 1:]
+    if normal is None:
+        nx, ny, cosmin = np.zeros_like(px), np.zeros_like(py), 0.0
+    else:
+        nx, ny = normal[:, :1], normal[:, 1:]
+    return _on_conic(u, px, py, nx, ny, reach, cosmin).any(-1)
+
+
+def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settings):
+    """Ellipses found at the finer scale ``fine_sigma`` that the detection at ``sigma``
+    missed (an edge 2-4 px from a neighbouring edge merges with it at ``sigma``).
+
+    The edge points of the finer scale that lie on the ellipses ``found`` start claimed
+    and start no hypothesis; the rest is detected as at ``sigma``.  A fine-scale ellipse
+    is reported only when it is well determined and well supported (``FINE_SUPPORT``,
+    ``FINE_RESIDUAL``, ``FINE_REL_STD``: a finer scale sees more texture) and is not one
+    of ``found`` again."""
+    tol, cosmin = settings["tol"], settings["cosmin"]
+    # (without the third pass: on seeds 0-1999 it found nothing more at the finer scale
+    # and took a fifth of the fine pass's time on the coffee photograph)
+    _, _, extra = _detect_at(gray, fine_sigma, low, high, noise, min_arc_points, settings,
+                             preclaim=lambda ep: _explained(found, ep.xy, ep.normal, tol, cosmin),
+                             join=False)
+    out: list[DetectedEllipse] = []
+    for e in extra:
+        if e.support < FINE_SUPPORT or e.residual > FINE_RESIDUAL or (
+            np.asarray(e.std[2:4]) > FINE_REL_STD * e.semi_axes
+        ).any():
+            continue
+        if any(_similar(e.center, e.semi_axes, f, 0.1) for f in found + out):
+            continue
+        if _explained(found + out, e.points, None, tol, 0.0).mean() >= 0.5:
+            continue
+        out.append(e)
+    return out
 
 
 def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], min_points: int) -> np.ndarray:
@@ -634,7 +706,7 @@ def _adjacent_arcs(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], min_poi
 
 def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, tol, cosmin,
                   min_seed_turning, min_seed_points, min_axis_ratio, method,
-                  edge_sigma, adjacent=None) -> list[DetectedEllipse]:
+                  edge_sigma, adjacent=None, preclaimed=None) -> list[DetectedEllipse]:
     """Hypotheses from single arcs, grown and fitted; then hypotheses from pairs of the
     arcs that no accepted ellipse explains (see :func:`_seed_pairs`), grown and fitted the
     same way (the ellipses of the first pass keep their edge points); then a second chance
@@ -648,6 +720,10 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     arcs : Arcs
     adjacent : (P, 2) int array or None
         Arc pairs for the third pass (None: no third pass).
+    preclaimed : (M,) bool or None
+        Edge points already explained (the fine pass, :func:`_fine_pass`): they start
+        claimed, and arcs with more than half of their points among them start no
+        hypothesis.
     **kwargs
         The detection settings of :func:`detect_ellipses` (keyword only).
 
@@ -678,6 +754,8 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     shaped = (arcs.turning >= min_seed_turning) & (arc_n >= min_seed_points) & (rms <= max_residual)
     ok = _valid_conic(u, SEED_AXIS * min_axis, max_axis) & shaped
     seeds = np.flatnonzero(ok)
+    if preclaimed is not None:  # (the fine pass: arcs that an ellipse already explains)
+        seeds = np.array([i for i in seeds if preclaimed[arcs.index[i]].mean() <= 0.5], dtype=int)
     if seeds.size > MAX_HYPOTHESES:  # large, busy images: the longest arcs start hypotheses
         seeds = np.sort(seeds[np.argsort(-arcs.length[seeds], kind="stable")[:MAX_HYPOTHESES]])
     ucov = (np.where(np.isfinite(fit.cov[seeds]), fit.cov[seeds], 0.0) if BAND_NSIG > 0
@@ -691,7 +769,7 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     arc_of = np.full(len(ep), -1)
     for i, g in enumerate(arcs.index):
         arc_of[g] = i
-    claimed = np.zeros(len(ep), dtype=bool)
+    claimed = np.zeros(len(ep), dtype=bool) if preclaimed is None else preclaimed.copy()
     out: list[DetectedEllipse] = []
     if seeds.size:
         member = np.zeros((seeds.size, na), dtype=bool)
@@ -1487,6 +1565,14 @@ MERGE_SCREEN = 1.5
 #: ellipse of its own, undetermined (a 21 x 12 px fit of an 18-point sliver of a 47 x 19
 #: ellipse: std 11 px and 4 px)
 MAX_REL_STD = 0.5
+#: the fine pass (:func:`_fine_pass`): a second detection at ``FINE_SCALE * sigma`` for the
+#: ellipses whose edges merge with a neighbouring edge at ``sigma`` (0: none); it reports
+#: an ellipse only with support >= FINE_SUPPORT, RMS <= FINE_RESIDUAL px and semi-axis
+#: standard errors <= FINE_REL_STD of the semi-axes
+FINE_SCALE = 2.0 / 3.0
+FINE_SUPPORT = 0.38
+FINE_RESIDUAL = 0.2
+FINE_REL_STD = 0.15
 #: ``low`` and ``high`` are multiplied by min(1, (p99 - p1) / CONTRAST_REF) of the gray
 #: levels (0: off): gain invariance below that range.  The synthetic scenes span 0.33-0.94
 #: (median 0.75), coffee 0.91, coins 0.76.  Seeds 0-1999: two ellipses more found, no
