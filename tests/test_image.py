@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import geomfit.image.ellipses as E
 from geomfit.image import (
     ImageError,
     MissingExtraError,
@@ -318,24 +319,24 @@ def test_noise_limited_arcs_and_residual_limits(monkeypatch):
     localization noise.  Measured on seeds 0-99 (100-199): missed 38 (45) -> 17 (20) of
     229 (253), false 1 (0) -> 3 (1); since short arcs take part in pairs (``PAIR_POINTS``)
     seeds 0-99 give 24 -> 15 missed, 2 -> 4 false, and the rules off miss 2 of this test's
-    3 ellipses (were 3)."""
+    3 ellipses (were 3; and, since the bridge test judges only the part of a gap inside
+    the image, ``BRIDGE_MARGIN``, they also give one false detection on seed 7)."""
     import geomfit.image.edges as ED
     import geomfit.image.ellipses as E
 
-    def missed():
-        n = 0
+    def missed_false():
+        n = f = 0
         for seed in (3, 7, 12):
             scene = random_scene(seed, noise=0.1)
             s = score_detections(scene, detect_ellipses(scene.image))
-            assert s.false_positives == 0
-            n += len(s.missed)
-        return n
+            n, f = n + len(s.missed), f + s.false_positives
+        return n, f
 
-    assert missed() == 0
+    assert missed_false() == (0, 0)
     monkeypatch.setattr(ED, "REVERSAL_NSIG", 0.0)
     for name in ("LOC_POOL", "LOC_RESIDUAL", "LOC_ADJ"):
         monkeypatch.setattr(E, name, 0.0)
-    assert missed() >= 2
+    assert missed_false()[0] >= 2
 
 
 def test_bad_noise_parameter():
@@ -468,11 +469,11 @@ def _sliver_scene(noise_seed):
     return img + np.random.default_rng(noise_seed).normal(0, 3 / 255, img.shape)
 
 
-@pytest.mark.parametrize("seed, index", [(116, 0), (406, 0), (761, 1)])
+@pytest.mark.parametrize("seed, index", [(308, 1), (406, 0), (761, 1)])
 def test_fine_pass_finds_ellipses_next_to_other_edges(seed, index):
     """Where another edge runs 2-4 px from an ellipse's boundary, the two merge at the
     default smoothing (1.5 px) and the ellipse's arcs do not group; the second pass at
-    2/3 of it (``fine=True``, the default) finds the ellipse (144, 106 and 122 degrees
+    2/3 of it (``fine=True``, the default) finds the ellipse (352, 106 and 122 degrees
     visible), adds nothing false, and reports no ellipse twice."""
     scene = random_scene(seed)
     one = score_detections(scene, detect_ellipses(scene.image, fine=False))
@@ -485,6 +486,37 @@ def test_fine_pass_finds_ellipses_next_to_other_edges(seed, index):
     t = scene.ellipses[index]
     (e,) = [e for e in found if np.hypot(*(e.center - t.center)) < 0.25 * t.semi_axes[0]]
     assert np.abs(e.semi_axes - t.semi_axes).max() < 0.15 * t.semi_axes[1]
+
+
+def test_bridge_counts_the_gap_inside_the_image():
+    """The bridge test of a pair of arcs judges only the part of a gap inside the image
+    (no edge can be seen beyond it); a gap with under ``BRIDGE_INSIDE`` of it inside
+    counts as open."""
+    def on(t0, t1, n):
+        t = np.deg2rad(np.linspace(t0, t1, n))
+        return np.stack([100 + 40 * np.cos(t), 50 + 25 * np.sin(t)], -1)
+
+    c, ab = np.array([100.0, 50.0]), np.array([40.0, 25.0])
+    pa, pb = on(150, 190, 60), on(-10, 30, 60)  # the lower gap (30..150 deg) runs off the bottom
+    for h, with_shape, without in ((70, 1.0, 0.2), (76, 1.0, 0.61), (66, 0.0, 0.0)):
+        seen = on(30, 150, 400)
+        seen = seen[seen[:, 1] <= h - 1 - E.BRIDGE_MARGIN]  # the gap's edge points, as far as visible
+        pts = np.concatenate([pa, pb, seen])
+        assert E._bridge(c, ab, 0.0, pa, pb, pts) == pytest.approx(without, abs=0.01)
+        assert E._bridge(c, ab, 0.0, pa, pb, pts, (h, 200)) == pytest.approx(with_shape)
+        assert E._bridge(c, ab, 0.0, pa, pb, np.concatenate([pa, pb]), (h, 200)) == 0.0
+
+
+@pytest.mark.parametrize("seed, index", [(1266, 2), (1714, 1)])
+def test_pairs_of_arcs_across_the_image_border(monkeypatch, seed, index):
+    """Ellipses that run off the image (124 and 169 degrees visible), found from pairs of
+    arcs whose one gap lies mostly outside the image; with the whole gap judged (as if
+    the ellipse were visible there) they are missed."""
+    scene = random_scene(seed)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert not s.missed and s.false_positives == 0
+    monkeypatch.setattr(E, "BRIDGE_MARGIN", -1.0)
+    assert index in score_detections(scene, detect_ellipses(scene.image)).missed
 
 
 def test_undetermined_fits_are_not_reported(monkeypatch):

@@ -994,7 +994,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         if sup < min_support:
             continue
         if pairs is not None and _bridge(cen[0], semi[0], ang[0], ep.xy[arcs.index[pairs[k, 0]]],
-                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk]) < bridge[k]:
+                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk], _bridge_shape(ep)) < bridge[k]:
             continue
         cands.append((sup * _perimeter(*semi[0]), k, sup, cen[0], semi[0], float(ang[0])))
     cands.sort(key=lambda t: -t[0])
@@ -1093,7 +1093,7 @@ def _pair_pass(free, must, arc_of, claimed, out, sx, sn, rms, ctx):
             extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
         pts_k = ep.xy[np.concatenate(extra + [arcs.index[a] for a in np.flatnonzero(member[k])])]
         okv[k] = _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
-                         ep.xy[arcs.index[pairs[k, 1]]], pts_k) >= need[k]
+                         ep.xy[arcs.index[pairs[k, 1]]], pts_k, _bridge_shape(ep)) >= need[k]
     if okv.any():
         _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], bridge=need[okv], **ctx)
 
@@ -1228,15 +1228,25 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
     return out
 
 
-def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray) -> float:
+def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray,
+            shape: tuple[int, int] | None = None) -> float:
     """Fraction of an angular gap between two arcs ``pa``, ``pb`` on an ellipse that the
     points ``pts`` cover, the better covered of the two gaps (bins as in :func:`_support`,
-    arc-length weighted; 1 when the arcs leave no gap on one side)."""
+    arc-length weighted; 1 when the arcs leave no gap on one side).  With the image
+    ``shape`` (H, W), only the part of a gap inside the image counts (``BRIDGE_MARGIN``
+    px from its border; no edge can be seen beyond it), and a gap wholly outside counts
+    as uncovered."""
     a, b = float(semi[0]), float(semi[1])
     nb = int(max(36, np.ceil(_perimeter(a, b) / 3.0)))
     ct, st = np.cos(angle), np.sin(angle)
     tc = (np.arange(nb) + 0.5) / nb * 2 * np.pi - np.pi
     wt = np.hypot(a * np.sin(tc), b * np.cos(tc))
+    seen = wt
+    if shape is not None:  # the bins whose stretch of the ellipse lies inside the image
+        bx = center[0] + a * np.cos(tc) * ct - b * np.sin(tc) * st
+        by = center[1] + a * np.cos(tc) * st + b * np.sin(tc) * ct
+        m = BRIDGE_MARGIN
+        seen = wt * ((bx >= m) & (bx <= shape[1] - 1 - m) & (by >= m) & (by <= shape[0] - 1 - m))
 
     def hit(p):
         dx, dy = p[:, 0] - center[0], p[:, 1] - center[1]
@@ -1253,14 +1263,20 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
         return 1.0
     covered = np.roll(hit(pts), -int(np.argmax(ends)))
     w = np.roll(wt, -int(np.argmax(ends)))
+    ws = np.roll(seen, -int(np.argmax(ends)))
     runs = np.unique(lab[free])
     if runs.size < 2:  # the arcs are adjacent on one side: nothing to bridge
         return 1.0
-    # the better covered of the two gaps: edge evidence on either side links the arcs
-    # (on an occluded ellipse the smaller gap is often the hidden side)
+    # the better covered of the two gaps (the two longest runs): edge evidence on either
+    # side links the arcs (on an occluded ellipse the smaller gap is often the hidden side)
     size = np.array([w[free & (lab == r)].sum() for r in runs])
-    return max(float(w[sel & covered].sum() / w[sel].sum())
+    return max(float(ws[sel & covered].sum() / ws[sel].sum()) if ws[sel].sum() > BRIDGE_INSIDE * w[sel].sum() else 0.0
                for sel in (free & (lab == r) for r in runs[np.argsort(-size)[:2]]))
+
+
+def _bridge_shape(ep: EdgePoints) -> tuple[int, int] | None:
+    """The image shape for :func:`_bridge` (None: the whole ellipse counts)."""
+    return tuple(ep.shape) if BRIDGE_MARGIN >= 0 else None
 
 
 def _correlation_length(sigma: float) -> float:
@@ -1660,6 +1676,10 @@ PAIR_BRIDGE = 0.4
 PAIR_POINTS = 8
 MAX_PAIR_ARCS = 250
 PAIR_SHORT_BRIDGE = 0.8
+#: the part of a gap that counts in the bridge test: the ellipse within BRIDGE_MARGIN px of
+#: the image border and beyond it is left out (no edge can be seen there); < 0: all of it
+BRIDGE_MARGIN = 2.0
+BRIDGE_INSIDE = 0.15
 #: pass 2b (``_reconsider``): detections with support below RECONSIDER release their arcs
 #: to new pair hypotheses (the RECONSIDER_PAIRS best determined pairs with a released arc);
 #: a new ellipse replaces those of them it explains (>= RECONSIDER_SHARE of their points
