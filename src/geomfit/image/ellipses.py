@@ -519,8 +519,10 @@ def detect_ellipses(
         Also look at the finer scale ``FINE_SCALE * sigma`` (1.0 px by default) for
         ellipses that the detection at ``sigma`` missed, where their edges merge with
         another edge 2-4 px away (see :func:`_fine_pass`; not in noise-limited images).
-        Reported only when well supported, well fitted and well determined.  About
-        doubles the time; False: one scale only.
+        Reported only when well supported, well fitted and well determined; their
+        ``points`` are edge points of the finer scale (with ``details``, ``edges`` and
+        ``arcs`` are those at ``sigma``).  Takes 2-3x the time on photographs; False:
+        one scale only.
     details : bool
         Return a :class:`Detection` (a list with ``.edges`` and ``.arcs`` attached).
 
