@@ -171,9 +171,9 @@ def _conic_terms(u: np.ndarray, x: np.ndarray):
 def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: np.ndarray,
               tol: float | np.ndarray, cosmin: float) -> np.ndarray:
     """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` (a
-    float, or one per conic) of their conics whose edge normals ``(nx, ny)`` make ``|cos| >= cosmin`` with the conic's
-    normal (Sampson distance and angle as in :func:`_conic_eval`; a vanishing gradient
-    fails).  ``u`` is (6, P), one conic per column, and the points (K, P): the long axis
+    float, or one per conic) of their conics whose edge normals ``(nx, ny)`` make
+    ``|cos| >= cosmin`` with the conic's normal (Sampson distance and angle as in
+    :func:`_conic_eval`; a vanishing gradient fails).  ``u`` is (6, P), one conic per column, and the points (K, P): the long axis
     last keeps numpy's inner loops long (3x faster than (P, K) with K = 12)."""
     a, b, c, d, e, f = u
     fd, fe = F0 * d, F0 * e
@@ -756,8 +756,10 @@ def _grow_and_fit(ep, arcs, *, min_axis, max_axis, min_support, max_residual, to
     shaped = (arcs.turning >= min_seed_turning) & (arc_n >= min_seed_points) & (rms <= max_residual)
     ok = _valid_conic(u, SEED_AXIS * min_axis, max_axis) & shaped
     seeds = np.flatnonzero(ok)
-    if preclaimed is not None:  # (the fine pass: arcs that an ellipse already explains)
-        seeds = np.array([i for i in seeds if preclaimed[arcs.index[i]].mean() <= 0.5], dtype=int)
+    if preclaimed is not None and seeds.size:  # (the fine pass: arcs an ellipse explains)
+        starts = np.concatenate([[0], np.cumsum(arc_n[:-1])]).astype(np.int64)
+        held = np.add.reduceat(preclaimed[np.concatenate(arcs.index)].astype(np.int64), starts)
+        seeds = seeds[held[seeds] <= 0.5 * arc_n[seeds]]
     if seeds.size > MAX_HYPOTHESES:  # large, busy images: the longest arcs start hypotheses
         seeds = np.sort(seeds[np.argsort(-arcs.length[seeds], kind="stable")[:MAX_HYPOTHESES]])
     ucov = (np.where(np.isfinite(fit.cov[seeds]), fit.cov[seeds], 0.0) if BAND_NSIG > 0
@@ -1236,8 +1238,8 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
     points ``pts`` cover, the better covered of the two gaps (bins as in :func:`_support`,
     arc-length weighted; 1 when the arcs leave no gap on one side).  With the image
     ``shape`` (H, W), only the part of a gap inside the image counts (``BRIDGE_MARGIN``
-    px from its border; no edge can be seen beyond it), and a gap wholly outside counts
-    as uncovered."""
+    px from its border; no edge can be seen beyond it), and a gap with less than
+    ``BRIDGE_INSIDE`` of its length inside counts as uncovered."""
     a, b = float(semi[0]), float(semi[1])
     nb = int(max(36, np.ceil(_perimeter(a, b) / 3.0)))
     ct, st = np.cos(angle), np.sin(angle)
@@ -1272,8 +1274,12 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
     # the better covered of the two gaps (the two longest runs): edge evidence on either
     # side links the arcs (on an occluded ellipse the smaller gap is often the hidden side)
     size = np.array([w[free & (lab == r)].sum() for r in runs])
-    return max(float(ws[sel & covered].sum() / ws[sel].sum()) if ws[sel].sum() > BRIDGE_INSIDE * w[sel].sum() else 0.0
-               for sel in (free & (lab == r) for r in runs[np.argsort(-size)[:2]]))
+
+    def coverage(sel):
+        seen_len = ws[sel].sum()
+        return float(ws[sel & covered].sum() / seen_len) if seen_len > BRIDGE_INSIDE * w[sel].sum() else 0.0
+
+    return max(coverage(free & (lab == r)) for r in runs[np.argsort(-size)[:2]])
 
 
 def _bridge_shape(ep: EdgePoints) -> tuple[int, int] | None:
@@ -1679,7 +1685,10 @@ PAIR_POINTS = 8
 MAX_PAIR_ARCS = 250
 PAIR_SHORT_BRIDGE = 0.8
 #: the part of a gap that counts in the bridge test: the ellipse within BRIDGE_MARGIN px of
-#: the image border and beyond it is left out (no edge can be seen there); < 0: all of it
+#: the image border and beyond it is left out (no edge can be seen there; < 0: all of it
+#: counts), and a gap with less than BRIDGE_INSIDE of its length inside is open (a covered
+#: remnant of a few bins next to the border is no evidence: seed 877, and a 159 x 42
+#: false detection on a scene of thin ellipses, with 0)
 BRIDGE_MARGIN = 2.0
 BRIDGE_INSIDE = 0.15
 #: pass 2b (``_reconsider``): detections with support below RECONSIDER release their arcs
