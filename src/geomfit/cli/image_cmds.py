@@ -46,7 +46,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--max-ellipses", type=int, default=None, help="report at most this many")
     p.add_argument("--method", default=None, help="conic method of the final fit (default fns)")
     p.add_argument("--one-scale", action="store_true",
-                   help="no second pass at 2/3 of the edge smoothing (about twice as fast; "
+                   help="no second pass at 2/3 of the edge smoothing (2-3x faster; "
                    "misses ellipses whose edges run 2-4 px from another edge)")
     p.set_defaults(func=run_detect)
 
