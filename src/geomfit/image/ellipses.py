@@ -173,8 +173,9 @@ def _on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny:
     """Bool, the shape of ``px``: points ``(px, py)`` within Sampson distance ``tol`` (a
     float, or one per conic) of their conics whose edge normals ``(nx, ny)`` make
     ``|cos| >= cosmin`` with the conic's normal (Sampson distance and angle as in
-    :func:`_conic_eval`; a vanishing gradient fails).  ``u`` is (6, P), one conic per column, and the points (K, P): the long axis
-    last keeps numpy's inner loops long (3x faster than (P, K) with K = 12)."""
+    :func:`_conic_eval`; a vanishing gradient fails).  ``u`` is (6, P), one conic per
+    column, and the points (K, P): the long axis last keeps numpy's inner loops long (3x
+    faster than (P, K) with K = 12)."""
     a, b, c, d, e, f = u
     fd, fe = F0 * d, F0 * e
     gx = a * px + b * py + fd
