@@ -17,7 +17,8 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
   each scene first, as photographs are: ``blur1.5`` / ``blur2.5`` (Gaussian blur of that
   many px, out of focus), ``dim0.3`` (gray levels and noise times 0.3 about 0.5:
   underexposed), ``jpeg50`` (JPEG at quality 50), ``shading`` (illumination 0.6-1.4x
-  across the image).
+  across the image), ``grass`` / ``gravel`` (the shapes over a crop of that scikit-image
+  texture at 0.3 contrast: a textured low-contrast background).
 """
 
 from __future__ import annotations
@@ -62,7 +63,21 @@ COLD = {
 }
 
 
-VARIANTS = ("none", "blur1.5", "blur2.5", "dim0.3", "jpeg50", "shading")
+VARIANTS = ("none", "blur1.5", "blur2.5", "dim0.3", "jpeg50", "shading", "grass", "gravel")
+
+
+def on_texture(sc, name: str, seed: int):
+    """The scene's shapes over a crop of a scikit-image texture photograph (``grass``,
+    ``gravel``) at 0.3 of its contrast about 0.5, noise 0.02."""
+    from skimage import data
+
+    from geomfit.image.synthetic import over_background
+
+    h, w = sc.image.shape
+    src = getattr(data, name)().astype(float)
+    src = (src - src.min()) / np.ptp(src)
+    r0, c0 = (seed * 37) % (src.shape[0] - h), (seed * 53) % (src.shape[1] - w)
+    return over_background(sc, 0.5 + 0.3 * (src[r0:r0 + h, c0:c0 + w] - 0.5), 0.02, seed)
 
 
 def degrade(img: np.ndarray, variant: str) -> np.ndarray:
@@ -95,7 +110,11 @@ def _scene(seed: int, variant: str = "none"):
     from geomfit.image.synthetic import random_scene, score_detections
 
     sc = random_scene(seed)
-    img = degrade(sc.image, variant)
+    if variant in ("grass", "gravel"):
+        sc = on_texture(sc, variant, seed)
+        img = sc.image
+    else:
+        img = degrade(sc.image, variant)
     t0 = time.perf_counter()
     det = detect_ellipses(img)
     dt = time.perf_counter() - t0

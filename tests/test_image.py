@@ -24,7 +24,14 @@ from geomfit.image import (
 )
 from geomfit.image.edges import EdgePoints, join_chains
 from geomfit.image.ellipses import _conic_eval, _similar
-from geomfit.image.synthetic import Shape, random_scene, render, score_detections, truth_of
+from geomfit.image.synthetic import (
+    Shape,
+    over_background,
+    random_scene,
+    render,
+    score_detections,
+    truth_of,
+)
 
 DATA = Path(__file__).parent / "data"
 
@@ -46,6 +53,31 @@ def test_render_is_area_sampled_and_truth_is_visible():
     assert abs(img.sum() - np.pi * 20 * 12) < 2.0
     (t,) = truth_of(sh, (64, 64), background=0.0)
     assert t.full and t.visible_deg == 360.0
+
+
+def test_truth_counts_a_boundary_under_a_thin_occluder_as_hidden():
+    """A later bar that covers the cap of an ellipse by less than the 1.5 px of the contrast
+    samples hides that part of the boundary: the ellipse is not full (seed 755's 14 x 11
+    ellipse, 1.6 px of its cap under a bar, had counted as full and its fit "off")."""
+    el = Shape("ellipse", 0.9, center=(40.0, 40.0), semi_axes=(20.0, 12.0), angle=0.0)
+    bar = Shape("polygon", 0.2, vertices=np.array([[0.0, 20.0], [80, 20], [80, 29.0], [0, 29.0]]))
+    (t,) = truth_of([el, bar], (80, 80), background=0.5)
+    # the boundary above y = 29 (y - 40 <= -11, |x - 40| <= 20 sqrt(1 - (11/12)^2) = 8 px)
+    hidden = 2 * np.arcsin(np.sqrt(1 - (11 / 12) ** 2)) / (2 * np.pi)
+    assert not t.full
+    assert abs(t.visible_fraction - (1 - hidden)) < 0.01
+    (t0,) = truth_of([el], (80, 80), background=0.5)
+    assert t0.full
+
+
+def test_over_background_rerenders_the_shapes():
+    scene = random_scene(5)
+    same = over_background(scene, np.full(scene.image.shape, 0.5), noise=0.0)
+    assert np.allclose(same.clean, scene.clean) and np.array_equal(same.image, same.clean)
+    assert [t.visible_fraction for t in same.ellipses] == [t.visible_fraction for t in scene.ellipses]
+    assert over_background(scene, np.full(scene.image.shape, 0.3), rng=1).noise == scene.noise
+    with pytest.raises(ValueError, match="shape"):
+        over_background(scene, np.zeros((10, 10)))
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -559,6 +591,43 @@ def test_detection_is_invariant_to_image_gain(gain):
         with pytest.MonkeyPatch.context() as mp:
             mp.setattr(E, "CONTRAST_REF", 0.0)
             assert detect_ellipses(gain * img + 0.5 * (1 - gain)) == []
+
+
+def _on_texture(seed):
+    """Scene ``seed`` without polygons, its ellipses over a crop of scikit-image's grass
+    photograph at 0.3 of its contrast (a low-contrast, textured background), noise 0.02."""
+    from skimage import data
+
+    scene = random_scene(seed, n_clutter=(0, 0), n_occluders=(0, 0))
+    h, w = scene.image.shape
+    src = data.grass().astype(float)
+    src = (src - src.min()) / np.ptp(src)
+    r0, c0 = (seed * 37) % (src.shape[0] - h), (seed * 53) % (src.shape[1] - w)
+    return over_background(scene, 0.5 + 0.3 * (src[r0:r0 + h, c0:c0 + w] - 0.5), 0.02, seed)
+
+
+def test_low_contrast_texture_is_not_noise_limited():
+    """Ellipses on a low-contrast textured background (grass at 0.3 contrast): the image's
+    p1-p99 range (0.38) halves the edge thresholds, the texture (noise estimate 0.03)
+    raises them back, and the image would count as noise-limited, whose looser residual
+    limits take unions of texture edges (RMS 0.4-0.7 px) for ellipses: 7 and 10 false
+    detections on these two seeds.  Noise-limited means limited above the thresholds of
+    an image of full contrast (``NOISE_REF``): every ellipse found, none false."""
+    pytest.importorskip("skimage")
+    n_false = []
+    for ref in (True, False):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(E, "NOISE_REF", ref)
+            n = 0
+            for seed in (14, 27):
+                scene = _on_texture(seed)
+                found = detect_ellipses(scene.image, details=True)
+                s = score_detections(scene, found)
+                assert not s.missed
+                assert (found.edges.grad_noise == 0) == ref
+                n += s.false_positives
+            n_false.append(n)
+    assert n_false[0] == 0 and n_false[1] >= 8
 
 
 def _blurred_ellipse(blur, seed=0):

@@ -99,7 +99,7 @@ def noise_level(gray: np.ndarray) -> float:
 
 def edge_points(
     gray: np.ndarray, sigma: float = 1.5, low: float = 0.01, high: float = 0.02, border: int = 2,
-    noise: float | str | None = None,
+    noise: float | str | None = None, limited_above: float | None = None,
 ) -> EdgePoints:
     """Canny edges with sub-pixel positions.
 
@@ -120,6 +120,13 @@ def edge_points(
         ``NOISE_HIGH`` times the standard deviation ``noise / (sqrt(8 pi) sigma^2)`` of a
         gradient component of that noise, so that noisy images do not drown in noise
         edges.  None: ``low`` and ``high`` as given.
+    limited_above : float, optional
+        Report the image as noise-limited (``grad_noise`` > 0, which loosens the rules
+        downstream) only where ``NOISE_HIGH`` gradient-noise stds exceed this threshold
+        (default ``high``); the thresholds are raised all the same.
+        :func:`geomfit.image.detect_ellipses` passes its ``high`` before the contrast
+        gain, so that lowering the thresholds of a low-contrast image does not make it
+        noise-limited by itself.
     """
     g = np.asarray(gray, dtype=float)
     h, w = g.shape
@@ -137,6 +144,8 @@ def edge_points(
         if NOISE_HIGH * gstd <= high:
             gstd = 0.0  # not noise-limited
         low, high = max(low, NOISE_LOW * gstd), max(high, NOISE_HIGH * gstd)
+        if limited_above is not None and NOISE_HIGH * gstd <= limited_above:
+            gstd = 0.0  # thresholds raised, but not noise-limited by the reference
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w), gstd, sigma)
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty

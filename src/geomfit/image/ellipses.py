@@ -571,6 +571,7 @@ def detect_ellipses(
     if max_axis is None:
         max_axis = 2.0 * float(np.hypot(h, w))
     cosmin = float(np.cos(np.deg2rad(max_normal_angle)))
+    ref_high = high if NOISE_REF else None
     if CONTRAST_REF > 0 and noise is not None and gray.size:  # (None: thresholds as given)
         lo_p, hi_p = np.percentile(gray[::2, ::2], [1.0, 99.0])
         gain = min(1.0, float(hi_p - lo_p) / CONTRAST_REF)
@@ -581,7 +582,7 @@ def detect_ellipses(
         tol=tol, cosmin=cosmin, min_seed_turning=np.deg2rad(min_seed_turning),
         min_seed_points=min_seed_points, min_axis_ratio=min_axis_ratio, method=method,
     )
-    ep, arcs, found = _detect_at(gray, sigma, low, high, noise, min_arc_points, settings)
+    ep, arcs, found = _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, ref_high=ref_high)
     if MAX_REL_STD > 0:  # fits that do not determine the ellipse's size
         found = [e for e in found if not (np.asarray(e.std[2:4]) > MAX_REL_STD * e.semi_axes).any()]
     if fine and FINE_SCALE > 0 and ep.grad_noise == 0:
@@ -594,11 +595,12 @@ def detect_ellipses(
     return found
 
 
-def _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, preclaim=None, join=True):
+def _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, preclaim=None, join=True,
+               ref_high=None):
     """Edges at scale ``sigma``, their arcs, and the ellipses grown from them
     (:func:`_grow_and_fit`); ``preclaim(ep)`` gives the edge points already explained
     (the fine pass), ``join=False`` leaves out the third pass (adjacent arcs)."""
-    ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise)
+    ep = edge_points(gray, sigma=sigma, low=low, high=high, noise=noise, limited_above=ref_high)
     # one chain pass: the pieces of >= JOIN_MIN pixels for the joins of the third pass,
     # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
     join = join and JOIN_GAP > 0
@@ -1604,6 +1606,15 @@ FINE_REL_STD = 0.15
 #: false detection more; the same scenes times 0.3 lost 26 of 229 ellipses (seeds 0-99)
 #: without it, 1 with it
 CONTRAST_REF = 0.75
+#: an image counts as noise-limited (its looser rules, see LOC_FACTOR) only where the noise
+#: raises the edge thresholds above the ``high`` given, not merely above ``high`` lowered
+#: by the contrast gain (False: above the lowered one).  Ellipses over scikit-image's grass
+#: at 0.3 contrast (p1-p99 range 0.38, texture noise estimate 0.03; seeds 0-29, no
+#: polygons): 27 false detections (unions of texture edges with RMS 0.4-0.7 px) -> 9,
+#: gravel 56 -> 44, all ellipses found either way; seeds 0-1999, the noise, blur, dim,
+#: JPEG and shading variants and 20 scikit-image photographs: no change.  Scenes at 0.5
+#: contrast with noise 0.02 (seeds 0-99): 2 -> 3 missed of 229
+NOISE_REF = True
 #: a detection whose trimmed fit (``_trim``) covers less than ``min_support`` of the
 #: perimeter is dropped when the trim moved it by more than TRIM_SHIFT of its size
 #: (``_close``): the fit without the outliers is not the ellipse the points support

@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = [
     "Shape", "TrueEllipse", "SyntheticScene", "SceneScore", "render", "random_scene", "ellipse_boundary",
-    "score_detections",
+    "over_background", "score_detections",
 ]
 
 
@@ -67,8 +67,9 @@ class TrueEllipse:
     """Ground truth of a rendered ellipse.
 
     ``visible_fraction``: fraction of the boundary (uniform in the eccentric anomaly
-    ``t``, 720 samples) that is inside the image, not covered by a later shape and
-    with contrast at least ``min_contrast`` across it; ``visible_deg`` = 360 times it;
+    ``t``, 720 samples) that is inside the image, not covered by a later shape (0.1 px and
+    1.5 px inside the boundary) and with contrast at least
+    ``min_contrast`` across it (1.5 px on either side); ``visible_deg`` = 360 times it;
     ``full``: visible_fraction >= 0.99.
     """
 
@@ -176,14 +177,15 @@ def truth_of(
         if sh.kind != "ellipse":
             continue
         p, n = ellipse_boundary(sh.center, sh.semi_axes, sh.angle, t)
-        pin, pout = p - 1.5 * n, p + 1.5 * n
+        pin, pout, pon = p - 1.5 * n, p + 1.5 * n, p - 0.1 * n
         top_in = _top_layer(shapes, pin[:, 0], pin[:, 1])
+        top_on = _top_layer(shapes, pon[:, 0], pon[:, 1])
         top_out = _top_layer(shapes, pout[:, 0], pout[:, 1])
         v_out = _values(shapes, top_out, background)
         inimg = (p[:, 0] >= margin) & (p[:, 0] <= w - 1 - margin) & (p[:, 1] >= margin) & (
             p[:, 1] <= h - 1 - margin
         )
-        vis = inimg & (top_in == k) & (top_out != k) & (np.abs(sh.value - v_out) >= min_contrast)
+        vis = inimg & (top_on == k) & (top_in == k) & (top_out != k) & (np.abs(sh.value - v_out) >= min_contrast)
         out.append(
             TrueEllipse(
                 center=tuple(float(c) for c in sh.center),
@@ -282,6 +284,38 @@ def random_scene(
     return SyntheticScene(
         image=img, clean=clean, shapes=shapes, ellipses=truth_of(shapes, shape, background), noise=noise
     )
+
+
+def over_background(
+    scene: SyntheticScene, background: np.ndarray, noise: float | None = None,
+    rng: np.random.Generator | int | None = None, supersample: int = 4,
+) -> SyntheticScene:
+    """The shapes of ``scene`` rendered over another ``background``, e.g. a crop of a
+    texture photograph (its texture is no ellipse: detections on it are false).
+
+    Parameters
+    ----------
+    scene : SyntheticScene
+    background : (H, W) array of gray levels, the scene's shape
+    noise : float, optional
+        Standard deviation of the Gaussian noise added (default: the scene's).
+    rng : Generator, int or None
+    supersample : int
+
+    Returns
+    -------
+    SyntheticScene
+        Its truth is that of the shapes, with the contrast rule of :func:`truth_of` taken
+        against the mean of ``background``.
+    """
+    bg = np.asarray(background, dtype=float)
+    if bg.shape != scene.image.shape:
+        raise ValueError(f"background has shape {bg.shape}, the scene {scene.image.shape}")
+    nz = scene.noise if noise is None else float(noise)
+    clean = render(bg.shape, scene.shapes, bg, supersample)
+    img = clean + nz * np.random.default_rng(rng).standard_normal(clean.shape)
+    truth = truth_of(scene.shapes, bg.shape, float(bg.mean()))
+    return SyntheticScene(image=img, clean=clean, shapes=list(scene.shapes), ellipses=truth, noise=nz)
 
 
 @dataclass(frozen=True)
