@@ -520,6 +520,21 @@ def test_fine_pass_finds_ellipses_next_to_other_edges(seed, index):
     assert np.abs(e.semi_axes - t.semi_axes).max() < 0.15 * t.semi_axes[1]
 
 
+@pytest.mark.parametrize("seed, index", [(706, 0), (990, 0), (1846, 2)])
+def test_fine_pass_takes_long_well_determined_arcs(seed, index):
+    """68-90 px ellipses seen at the finer scale only along 29-34% of their perimeter
+    (95-126 degrees visible, edges beside other edges): a long arc that pins the ellipse
+    down (semi-axis errors <= ``FINE_PINNED`` = 1%, >= ``FINE_PINNED_LENGTH`` = 100 px
+    covered) is reported from ``FINE_SUPPORT_PINNED`` = 0.25 support; the 0.38 of the
+    other fine-scale detections misses them."""
+    scene = random_scene(seed)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert not s.missed and s.false_positives == 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "FINE_PINNED", 0.0)
+        assert index in score_detections(scene, detect_ellipses(scene.image)).missed
+
+
 def test_bridge_counts_the_gap_inside_the_image():
     """The bridge test of a pair of arcs judges only the part of a gap inside the image
     (no edge can be seen beyond it); a gap with under ``BRIDGE_INSIDE`` of it inside
@@ -543,11 +558,13 @@ def test_bridge_counts_the_gap_inside_the_image():
 def test_pairs_of_arcs_across_the_image_border(monkeypatch, seed, index):
     """Ellipses that run off the image (124 and 169 degrees visible), found from pairs of
     arcs whose one gap lies mostly outside the image; with the whole gap judged (as if
-    the ellipse were visible there) they are missed."""
+    the ellipse were visible there) they are missed (and without the fine pass's lower
+    support for long well-determined arcs, which finds 1266's at the finer scale)."""
     scene = random_scene(seed)
     s = score_detections(scene, detect_ellipses(scene.image))
     assert not s.missed and s.false_positives == 0
     monkeypatch.setattr(E, "BRIDGE_MARGIN", -1.0)
+    monkeypatch.setattr(E, "FINE_PINNED", 0.0)
     assert index in score_detections(scene, detect_ellipses(scene.image)).missed
 
 

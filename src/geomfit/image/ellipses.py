@@ -552,8 +552,9 @@ def detect_ellipses(
     at ``FINE_SCALE * sigma`` on the edge points that no reported ellipse explains, for
     ellipses whose boundary runs 2-4 px from another edge (the two edges merge into one
     gradient ridge at ``sigma`` and the ellipse's arcs do not group); its ellipses are
-    reported when well supported (``FINE_SUPPORT``), fitted (``FINE_RESIDUAL``) and
-    determined (``FINE_REL_STD``).  The module
+    reported when well supported (``FINE_SUPPORT``; ``FINE_SUPPORT_PINNED`` for a long arc
+    that pins the ellipse down), fitted (``FINE_RESIDUAL``) and determined
+    (``FINE_REL_STD``).  The module
     constants ``MERGE_RATIO``, ``MAX_PAIRS``, ``PAIR_GAP``, ``PAIR_TURNING``, ``PAIR_STD``,
     ``PAIR_BRIDGE``, ``JOIN_GAP``, ``ADJ_RESIDUAL``, ``INTERFERENCE_SIGMAS``,
     ``GATHER_UNBIASED``, ``REGATHER``, ``MERGE_FRAGMENTS`` ... document the switches.
@@ -637,7 +638,8 @@ def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settin
 
     The edge points of the finer scale that lie on the ellipses ``found`` start claimed
     and start no hypothesis; the rest is detected as at ``sigma``.  A fine-scale ellipse
-    is reported only when it is well determined and well supported (``FINE_SUPPORT``,
+    is reported only when it is well determined and well supported (``FINE_SUPPORT``, or
+    ``FINE_SUPPORT_PINNED`` with ``FINE_PINNED`` and ``FINE_PINNED_LENGTH``;
     ``FINE_RESIDUAL``, ``FINE_REL_STD``: a finer scale sees more texture) and is not one
     of ``found`` again."""
     tol, cosmin = settings["tol"], settings["cosmin"]
@@ -648,9 +650,12 @@ def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settin
                              join=False)
     out: list[DetectedEllipse] = []
     for e in extra:
-        if e.support < FINE_SUPPORT or e.residual > FINE_RESIDUAL or (
-            np.asarray(e.std[2:4]) > FINE_REL_STD * e.semi_axes
-        ).any():
+        rel = float(np.max(np.asarray(e.std[2:4]) / e.semi_axes))
+        if e.residual > FINE_RESIDUAL or rel > FINE_REL_STD:
+            continue
+        if e.support < FINE_SUPPORT and not (
+            e.support >= FINE_SUPPORT_PINNED and rel <= FINE_PINNED and e.support * e.perimeter >= FINE_PINNED_LENGTH
+        ):
             continue
         if any(_similar(e.center, e.semi_axes, f, 0.1) for f in found + out):
             continue
@@ -1595,11 +1600,21 @@ MAX_REL_STD = 0.5
 #: the fine pass (:func:`_fine_pass`): a second detection at ``FINE_SCALE * sigma`` for the
 #: ellipses whose edges merge with a neighbouring edge at ``sigma`` (0: none); it reports
 #: an ellipse only with support >= FINE_SUPPORT, RMS <= FINE_RESIDUAL px and semi-axis
-#: standard errors <= FINE_REL_STD of the semi-axes
+#: standard errors <= FINE_REL_STD of the semi-axes; a long arc that pins its ellipse down
+#: needs less support: >= FINE_SUPPORT_PINNED where the semi-axis standard errors are
+#: <= FINE_PINNED of the semi-axes and the covered perimeter is >= FINE_PINNED_LENGTH px
+#: (seeds 0-1999: 706, 990, 1846 found, 68-90 px ellipses at support 0.29-0.34 with
+#: 0.4-0.9% errors, 124-143 px covered; nothing false more, the 20 photographs and the
+#: grass / gravel variants unchanged; without the length rule one 27.7 x 16.1 px
+#: detection on gravel, 51 px covered; the fine-scale candidates of the photographs
+#: under 0.38 support had errors of 1.2-12%)
 FINE_SCALE = 2.0 / 3.0
 FINE_SUPPORT = 0.38
 FINE_RESIDUAL = 0.2
 FINE_REL_STD = 0.15
+FINE_SUPPORT_PINNED = 0.25
+FINE_PINNED = 0.01
+FINE_PINNED_LENGTH = 100.0
 #: ``low`` and ``high`` are multiplied by min(1, (p99 - p1) / CONTRAST_REF) of the gray
 #: levels (0: off): gain invariance below that range.  The synthetic scenes span 0.33-0.94
 #: (median 0.75), coffee 0.91, coins 0.76.  Seeds 0-1999: two ellipses more found, no
