@@ -147,6 +147,18 @@ def test_weak_detections_release_their_arcs(monkeypatch):
     assert s.missed == [2] and s.false_positives == 1
 
 
+def test_a_weak_part_of_an_ellipse_gives_way_to_the_whole(monkeypatch):
+    """Seed 1517: a 22.1 x 13.2 fit (support 0.49) of part of a 27.9 x 22.3 ellipse; the
+    ellipse's own fit in pass 2b (support 0.50) has more points and explains 84% of the
+    weak fit's points: it replaces it (``RECONSIDER_SUBSET``), although its support is not
+    ``RECONSIDER_GAIN`` times higher."""
+    scene = random_scene(1517)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert not s.missed and s.false_positives == 0
+    monkeypatch.setattr(E, "RECONSIDER_SUBSET", 0.0)
+    assert score_detections(scene, detect_ellipses(scene.image)).missed == [0]
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_random_scenes_find_every_90_degree_arc(seed):
     """Clutter, occluders, partial ellipses, noise 0.02: every ellipse with >= 90 degrees of

@@ -1123,8 +1123,9 @@ def _reconsider(out, arc_of, claimed, sx, sn, rms, ctx):
     determined ones), with ellipses like the released ones excluded.  A new ellipse
     replaces the released detections that it explains (at least ``RECONSIDER_SHARE`` of
     the gathered points of each among its own) when its support is at least
-    ``RECONSIDER_GAIN`` times theirs and it has more points than each; the other released
-    detections stay as they were.  ``out``, ``claimed`` and ``ctx["owned"]`` (the gathered
+    ``RECONSIDER_GAIN`` times theirs, or it explains at least ``RECONSIDER_SUBSET`` of
+    their points, and it has more points than each; the other released detections stay
+    as they were.  ``out``, ``claimed`` and ``ctx["owned"]`` (the gathered
     points of each detection) are updated in place."""
     owned, arc_n = ctx["owned"], ctx["arc_n"]
     na = arc_n.size
@@ -1152,8 +1153,9 @@ def _reconsider(out, arc_of, claimed, sx, sn, rms, ctx):
         ):
             continue
         beaten = [i for i in sorted(weak - drop) if np.isin(owned[i], g).mean() >= RECONSIDER_SHARE]
-        if beaten and all(e.support >= RECONSIDER_GAIN * out[i].support and g.size > owned[i].size
-                          for i in beaten):
+        if beaten and all((e.support >= RECONSIDER_GAIN * out[i].support or (
+                RECONSIDER_SUBSET > 0 and np.isin(owned[i], g).mean() >= RECONSIDER_SUBSET))
+                and g.size > owned[i].size for i in beaten):
             drop.update(beaten)
             add.append((e, g))
     if not add:
@@ -1730,6 +1732,15 @@ BRIDGE_INSIDE = 0.15
 RECONSIDER = 0.5
 RECONSIDER_SHARE = 0.5
 RECONSIDER_GAIN = 1.5
+#: ... or, without the support gain, when it also explains >= RECONSIDER_SUBSET of the
+#: released detection's gathered points (that one is nearly a part of it) and has more
+#: points (0: off).  Seed 1517: a 22.1 x 13.2 fit (support 0.49, 57 gathered points) of
+#: part of a 27.9 x 22.3 ellipse, whose fit in pass 2b (support 0.50, 79 points) explains
+#: 84% of them.  Seeds 0-1999: 1517 found, nothing lost, no false detection more; noise
+#: 0.05 / 0.1 (seeds 0-99): 6 -> 4 and 13 -> 11 missed, false unchanged (0, 3); axes
+#: 6-20 px: 164 -> 163 of 221 (seed 69, at the finer scale); the photographs, the
+#: variants and the other generators unchanged
+RECONSIDER_SUBSET = 0.8
 RECONSIDER_PAIRS = 32
 #: the reported fit of an accepted ellipse leaves out its points with residuals above
 #: TRIM_NSIG robust standard deviations (and above TRIM_FLOOR px), unless fewer than
