@@ -547,6 +547,18 @@ def test_fine_pass_takes_long_well_determined_arcs(seed, index):
         assert index in score_detections(scene, detect_ellipses(scene.image)).missed
 
 
+def test_fine_pass_residual_of_a_long_pinned_arc():
+    """Seed 1912: a 29.9 x 14.3 ellipse whose weak edges fit with RMS 0.259 px at the finer
+    scale (support 0.76, semi-axis errors 0.6%): reported up to ``FINE_RESIDUAL_WIDE``,
+    missed with the 0.2 px of ``FINE_RESIDUAL`` alone."""
+    scene = random_scene(1912)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert not s.missed and s.false_positives == 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "FINE_RESIDUAL_WIDE", 0.0)
+        assert score_detections(scene, detect_ellipses(scene.image)).missed == [0]
+
+
 def test_bridge_counts_the_gap_inside_the_image():
     """The bridge test of a pair of arcs judges only the part of a gap inside the image
     (no edge can be seen beyond it); a gap with under ``BRIDGE_INSIDE`` of it inside

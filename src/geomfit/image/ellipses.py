@@ -640,8 +640,9 @@ def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settin
     and start no hypothesis; the rest is detected as at ``sigma``.  A fine-scale ellipse
     is reported only when it is well determined and well supported (``FINE_SUPPORT``, or
     ``FINE_SUPPORT_PINNED`` with ``FINE_PINNED`` and ``FINE_PINNED_LENGTH``;
-    ``FINE_RESIDUAL``, ``FINE_REL_STD``: a finer scale sees more texture) and is not one
-    of ``found`` again."""
+    ``FINE_RESIDUAL``, or ``FINE_RESIDUAL_WIDE`` for a pinned one with
+    ``FINE_SUPPORT_WIDE``; ``FINE_REL_STD``: a finer scale sees more texture) and is not
+    one of ``found`` again."""
     tol, cosmin = settings["tol"], settings["cosmin"]
     # (without the third pass: on seeds 0-1999 it found nothing more at the finer scale
     # and took a fifth of the fine pass's time on the coffee photograph)
@@ -651,11 +652,12 @@ def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settin
     out: list[DetectedEllipse] = []
     for e in extra:
         rel = float(np.max(np.asarray(e.std[2:4]) / e.semi_axes))
-        if e.residual > FINE_RESIDUAL or rel > FINE_REL_STD:
-            continue
-        if e.support < FINE_SUPPORT and not (
-            e.support >= FINE_SUPPORT_PINNED and rel <= FINE_PINNED and e.support * e.perimeter >= FINE_PINNED_LENGTH
+        pinned = rel <= FINE_PINNED and e.support * e.perimeter >= FINE_PINNED_LENGTH
+        if rel > FINE_REL_STD or e.residual > FINE_RESIDUAL and not (
+            pinned and e.support >= FINE_SUPPORT_WIDE and e.residual <= FINE_RESIDUAL_WIDE
         ):
+            continue
+        if e.support < FINE_SUPPORT and not (e.support >= FINE_SUPPORT_PINNED and pinned):
             continue
         if any(_similar(e.center, e.semi_axes, f, 0.1) for f in found + out):
             continue
@@ -1617,6 +1619,13 @@ FINE_REL_STD = 0.15
 FINE_SUPPORT_PINNED = 0.25
 FINE_PINNED = 0.01
 FINE_PINNED_LENGTH = 100.0
+#: ... and such a pinned one with support >= FINE_SUPPORT_WIDE may have an RMS up to
+#: FINE_RESIDUAL_WIDE px (seed 1912: 29.9 x 14.4 px, support 0.76, RMS 0.259, 0.6% errors,
+#: its weak low-contrast edges; the false fine-scale detections with RMS 0.26 had support
+#: <= 0.25).  Seeds 0-1999: 1912 found, nothing else changed; the photographs, variants
+#: and other generators unchanged
+FINE_SUPPORT_WIDE = 0.6
+FINE_RESIDUAL_WIDE = 0.3
 #: ``low`` and ``high`` are multiplied by min(1, (p99 - p1) / CONTRAST_REF) of the gray
 #: levels (0: off): gain invariance below that range.  The synthetic scenes span 0.33-0.94
 #: (median 0.75), coffee 0.91, coins 0.76.  Seeds 0-1999: two ellipses more found, no
