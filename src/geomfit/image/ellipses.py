@@ -653,9 +653,9 @@ def _fine_pass(gray, found, fine_sigma, low, high, noise, min_arc_points, settin
     for e in extra:
         rel = float(np.max(np.asarray(e.std[2:4]) / e.semi_axes))
         pinned = rel <= FINE_PINNED and e.support * e.perimeter >= FINE_PINNED_LENGTH
-        if rel > FINE_REL_STD or e.residual > FINE_RESIDUAL and not (
+        if rel > FINE_REL_STD or (e.residual > FINE_RESIDUAL and not (
             pinned and e.support >= FINE_SUPPORT_WIDE and e.residual <= FINE_RESIDUAL_WIDE
-        ):
+        )):
             continue
         if e.support < FINE_SUPPORT and not (e.support >= FINE_SUPPORT_PINNED and pinned):
             continue
@@ -1154,9 +1154,10 @@ def _reconsider(out, arc_of, claimed, sx, sn, rms, ctx):
             _similar(e.center, e.semi_axes, o) for k, o in enumerate(out) if k not in weak
         ):
             continue
-        beaten = [i for i in sorted(weak - drop) if np.isin(owned[i], g).mean() >= RECONSIDER_SHARE]
+        share = {i: np.isin(owned[i], g).mean() for i in sorted(weak - drop)}
+        beaten = [i for i, sh in share.items() if sh >= RECONSIDER_SHARE]
         if beaten and all((e.support >= RECONSIDER_GAIN * out[i].support or (
-                RECONSIDER_SUBSET > 0 and np.isin(owned[i], g).mean() >= RECONSIDER_SUBSET))
+                RECONSIDER_SUBSET > 0 and share[i] >= RECONSIDER_SUBSET))
                 and g.size > owned[i].size for i in beaten):
             drop.update(beaten)
             add.append((e, g))
