@@ -578,6 +578,44 @@ def test_bridge_counts_the_gap_inside_the_image():
         assert E._bridge(c, ab, 0.0, pa, pb, np.concatenate([pa, pb]), (h, 200)) == 0.0
 
 
+
+def test_bridge_counts_an_occluded_gap():
+    """A gap hidden under another object (no edge across the ellipse there, an intensity
+    unlike both the ellipse's and its surroundings') is explained by the occlusion
+    (``_occluded_bins``); where the missing stretch shows the background or the ellipse's
+    own intensity, nothing explains it."""
+    from geomfit.image._ndi import gaussian_filter
+
+    c, ab = np.array([80.0, 60.0]), np.array([40.0, 25.0])
+
+    def on(t0, t1, n=80):
+        t = np.deg2rad(np.linspace(t0, t1, n))
+        return np.stack([c[0] + ab[0] * np.cos(t), c[1] + ab[1] * np.sin(t)], -1)
+
+    pa, pb = on(145, 215), on(-35, 35)  # the sides between the two occluders
+    pts = np.concatenate([pa, pb])
+    for value, occluded in ((0.85, True), (0.05, True), (0.5, False), (0.2, False)):
+        shapes = [Shape("ellipse", 0.2, center=tuple(c), semi_axes=tuple(ab))] + [
+            Shape("polygon", value, vertices=np.array([[20.0, y0], [140.0, y0], [140.0, y1], [20.0, y1]]))
+            for y0, y1 in ((0.0, 45.0), (75.0, 120.0))
+        ]
+        smooth = gaussian_filter(render((120, 160), shapes), 1.5, (0, 0))
+        assert E._bridge(c, ab, 0.0, pa, pb, pts, (120, 160)) == 0.0
+        got = E._bridge(c, ab, 0.0, pa, pb, pts, (120, 160), smooth, 1.5)
+        assert (got >= E.OCCLUDED_BRIDGE) if occluded else got == 0.0, (value, got)
+
+
+def test_an_ellipse_under_an_occluder_is_found(monkeypatch):
+    """Seed 1384: a dark 30.8 x 27.7 ellipse, 126 degrees visible below a light rectangle.
+    Its two arcs fit it within 0.4 px, but both gaps between them lie under the rectangle,
+    so no edge bridges them; the occlusion does (``OCCLUDED_BRIDGE``)."""
+    scene = random_scene(1384)
+    s = score_detections(scene, detect_ellipses(scene.image))
+    assert not s.missed and s.false_positives == 0
+    monkeypatch.setattr(E, "OCCLUDED_BRIDGE", 2.0)
+    assert score_detections(scene, detect_ellipses(scene.image)).missed == [1]
+
+
 @pytest.mark.parametrize("seed, index", [(1266, 2), (1714, 1)])
 def test_pairs_of_arcs_across_the_image_border(monkeypatch, seed, index):
     """Ellipses that run off the image (124 and 169 degrees visible), found from pairs of

@@ -20,7 +20,7 @@ Coordinates: ``(x, y) = (column, row)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,6 +49,9 @@ class EdgePoints:
         Estimated blur of the image's edges (pixels, a Gaussian's standard deviation)
         before the detector's smoothing, from the width of the gradient peaks across the
         strongest edges (:func:`edge_blur`); 0 for a sharp image.
+    smooth : (H, W) array or None
+        The image smoothed by the Gaussian of ``sigma`` (gray levels), for tests of the
+        intensities along a hypothesized boundary (None for an empty or tiny image).
     """
 
     xy: np.ndarray
@@ -61,6 +64,7 @@ class EdgePoints:
     grad_noise: float = 0.0
     sigma: float = 0.0
     blur: float = 0.0
+    smooth: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
@@ -150,6 +154,8 @@ def edge_points(
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty
     gx, gy = gradient(g, sigma)
+    smooth = _ndi.gaussian_filter(g, sigma, (0, 0))
+    empty = EdgePoints(empty.xy, empty.normal, empty.strength, empty.rc, (h, w), gstd, sigma, smooth=smooth)
     mag = np.hypot(gx, gy)
     cand = mag >= low
     cand[:border] = cand[-border:] = False
@@ -182,7 +188,7 @@ def edge_points(
     xy = np.stack([c + delta * nx, r + delta * ny], -1)
     return EdgePoints(
         xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
-        grad_noise=float(gstd), sigma=float(sigma), blur=edge_blur(m0, mp, mm, sigma),
+        grad_noise=float(gstd), sigma=float(sigma), blur=edge_blur(m0, mp, mm, sigma), smooth=smooth,
     )
 
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _ndi
 from ._io import as_gray
 from .edges import Arcs, EdgePoints, edge_chains, edge_points, join_chains, split_arcs
 
@@ -1008,7 +1009,7 @@ def _accept(member, u, arc_of, claimed, out, pairs=None, *, ep, arcs, arc_n, arc
         if sup < min_support:
             continue
         if pairs is not None and _bridge(cen[0], semi[0], ang[0], ep.xy[arcs.index[pairs[k, 0]]],
-                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk], _bridge_shape(ep)) < bridge[k]:
+                                         ep.xy[arcs.index[pairs[k, 1]]], ep.xy[gk], **_bridge_args(ep)) < bridge[k]:
             continue
         cands.append((sup * _perimeter(*semi[0]), k, sup, cen[0], semi[0], float(ang[0])))
     cands.sort(key=lambda t: -t[0])
@@ -1107,7 +1108,7 @@ def _pair_pass(free, must, arc_of, claimed, out, sx, sn, rms, ctx):
             extra = [box[_on_conic(uu[k], bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, cosmin)]]
         pts_k = ep.xy[np.concatenate(extra + [arcs.index[a] for a in np.flatnonzero(member[k])])]
         okv[k] = _bridge(cen[k], semi[k], ang[k], ep.xy[arcs.index[pairs[k, 0]]],
-                         ep.xy[arcs.index[pairs[k, 1]]], pts_k, _bridge_shape(ep)) >= need[k]
+                         ep.xy[arcs.index[pairs[k, 1]]], pts_k, **_bridge_args(ep)) >= need[k]
     if okv.any():
         _accept(member[okv], uu[okv], arc_of, claimed, out, pairs=pairs[okv], bridge=need[okv], **ctx)
 
@@ -1246,13 +1247,16 @@ def _trim(fits, ep, method, sigma, min_axis, max_axis):
 
 
 def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray,
-            shape: tuple[int, int] | None = None) -> float:
+            shape: tuple[int, int] | None = None, smooth: np.ndarray | None = None,
+            sigma: float = 1.5) -> float:
     """Fraction of an angular gap between two arcs ``pa``, ``pb`` on an ellipse that the
     points ``pts`` cover, the better covered of the two gaps (bins as in :func:`_support`,
     arc-length weighted; 1 when the arcs leave no gap on one side).  With the image
     ``shape`` (H, W), only the part of a gap inside the image counts (``BRIDGE_MARGIN``
     px from its border; no edge can be seen beyond it), and a gap with less than
-    ``BRIDGE_INSIDE`` of its length inside counts as uncovered."""
+    ``BRIDGE_INSIDE`` of its length inside counts as uncovered.  With the ``smooth`` image
+    (smoothed by ``sigma``), a gap that edge points and occlusion together explain for at
+    least ``OCCLUDED_BRIDGE`` of it counts as that well covered (:func:`_occluded_bins`)."""
     a, b = float(semi[0]), float(semi[1])
     nb = int(max(36, np.ceil(_perimeter(a, b) / 3.0)))
     ct, st = np.cos(angle), np.sin(angle)
@@ -1287,10 +1291,24 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
     # the better covered of the two gaps (the two longest runs): edge evidence on either
     # side links the arcs (on an occluded ellipse the smaller gap is often the hidden side)
     size = np.array([w[free & (lab == r)].sum() for r in runs])
+    # occlusion counts only for an ellipse whose points cover OCCLUDED_SUPPORT of it
+    use_occ = (smooth is not None and OCCLUDED_BRIDGE <= 1.0
+               and float(w[covered].sum() / w.sum()) >= OCCLUDED_SUPPORT)
+    occ: list[np.ndarray] = []  # computed when first needed
 
     def coverage(sel):
         seen_len = ws[sel].sum()
-        return float(ws[sel & covered].sum() / seen_len) if seen_len > BRIDGE_INSIDE * w[sel].sum() else 0.0
+        if seen_len <= BRIDGE_INSIDE * w[sel].sum():
+            return 0.0
+        cov = float(ws[sel & covered].sum() / seen_len)
+        if use_occ and cov < OCCLUDED_BRIDGE:
+            if not occ:
+                occ.append(np.roll(_occluded_bins(center, (a, b), (ct, st), tc, pa, pb, smooth, sigma),
+                                   -int(np.argmax(ends))))
+            expl = float(ws[sel & (covered | occ[0])].sum() / seen_len)
+            if expl >= OCCLUDED_BRIDGE:
+                return expl
+        return cov
 
     return max(coverage(free & (lab == r)) for r in runs[np.argsort(-size)[:2]])
 
@@ -1298,6 +1316,53 @@ def _bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray
 def _bridge_shape(ep: EdgePoints) -> tuple[int, int] | None:
     """The image shape for :func:`_bridge` (None: the whole ellipse counts)."""
     return tuple(ep.shape) if BRIDGE_MARGIN >= 0 else None
+
+
+def _bridge_args(ep: EdgePoints) -> dict:
+    """The image arguments of :func:`_bridge`: its shape and smoothed intensities."""
+    return {"shape": _bridge_shape(ep), "smooth": getattr(ep, "smooth", None), "sigma": float(getattr(ep, "sigma", 0.0) or 1.5)}
+
+
+def _occluded_bins(center, semi, rot, tc: np.ndarray, pa: np.ndarray, pb: np.ndarray,
+                   smooth: np.ndarray, sigma: float) -> np.ndarray:
+    """Which bins (eccentric anomalies ``tc``) of an ellipse look covered by another
+    object: no edge across the ellipse there and an intensity unlike both sides of it.
+
+    The smoothed image is sampled ``OCCLUDED_DIST * sigma`` px inside and outside the
+    ellipse at each bin, and next to the points of its two arcs ``pa``, ``pb``: the median
+    inside the arcs is the ellipse's own intensity, the medians outside each arc its
+    surroundings there, and their difference the contrast ``C``.  A bin is occluded when
+    its two samples differ by less than ``OCCLUDED_EDGE * C`` (no boundary of the ellipse
+    runs there) and their mean differs from the ellipse's and from each surrounding's by
+    more than ``OCCLUDED_DIFF * C`` (neither the ellipse nor what lies around it: an
+    occluder, which hides the boundary).  A false pair's missing stretch usually runs
+    through the background or the arcs' own objects, where this fails.
+    """
+    a, b = semi
+    ct, st = rot
+    na, nb = pa.shape[0], pb.shape[0]
+    bx = center[0] + a * np.cos(tc) * ct - b * np.sin(tc) * st
+    by = center[1] + a * np.cos(tc) * st + b * np.sin(tc) * ct
+    px = np.concatenate([pa[:, 0], pb[:, 0], bx])
+    py = np.concatenate([pa[:, 1], pb[:, 1], by])
+    d = np.full(px.size, min(OCCLUDED_DIST * sigma, 0.5 * b))
+    d[na + nb:] = min(OCCLUDED_GAP_DIST * sigma, 0.5 * b)
+    dx, dy = px - center[0], py - center[1]
+    gx, gy = (ct * dx + st * dy) / (a * a), (-st * dx + ct * dy) / (b * b)  # outward, ellipse frame
+    nn = np.hypot(gx, gy)
+    nn = np.where(nn > 0, nn, 1.0) / d
+    nx, ny = (ct * gx - st * gy) / nn, (st * gx + ct * gy) / nn  # d times the outward normal
+    val = _ndi.bilinear_nearest(smooth, np.concatenate([py - ny, py + ny]), np.concatenate([px - nx, px + nx]))
+    vin, vout = val[:px.size], val[px.size:]
+    own = float(np.median(vin[:na + nb]))
+    around = np.array([np.median(vout[:na]), np.median(vout[na:na + nb])])
+    contrast = abs(own - float(np.mean(around)))
+    if not contrast > 0:
+        return np.zeros(tc.size, dtype=bool)
+    vi, vo = vin[na + nb:], vout[na + nb:]
+    mid = 0.5 * (vi + vo)
+    return ((np.abs(vi - vo) < OCCLUDED_EDGE * contrast) & (np.abs(mid - own) > OCCLUDED_DIFF * contrast)
+            & (np.abs(mid[:, None] - around).min(-1) > OCCLUDED_DIFF * contrast))
 
 
 def _correlation_length(sigma: float) -> float:
@@ -1730,6 +1795,16 @@ PAIR_SHORT_BRIDGE = 0.8
 #: false detection on a scene of thin ellipses, with 0)
 BRIDGE_MARGIN = 2.0
 BRIDGE_INSIDE = 0.15
+#: occlusion as bridge evidence (``_occluded_bins``): a gap explained by edge points and
+#: occluded bins for >= OCCLUDED_BRIDGE of it counts as covered that much (> 1: off);
+#: samples OCCLUDED_DIST sigma inside and outside the ellipse, no edge below
+#: OCCLUDED_EDGE of the arcs' contrast, an intensity OCCLUDED_DIFF of it away from both
+OCCLUDED_BRIDGE = 0.8
+OCCLUDED_DIST = 2.0
+OCCLUDED_GAP_DIST = 1.0
+OCCLUDED_EDGE = 0.3
+OCCLUDED_DIFF = 0.5
+OCCLUDED_SUPPORT = 0.25
 #: pass 2b (``_reconsider``): detections with support below RECONSIDER release their arcs
 #: to new pair hypotheses (the RECONSIDER_PAIRS best determined pairs with a released arc);
 #: a new ellipse replaces those of them it explains (>= RECONSIDER_SHARE of their points
