@@ -780,6 +780,10 @@ def test_gray_color_alpha_and_dtypes_agree():
         "rgb": np.repeat(u8[..., None], 3, -1),
         "rgba": np.concatenate([np.repeat(u8[..., None], 3, -1), np.full(u8.shape + (1,), 255, np.uint8)], -1),
         "gray1": u8[..., None],
+        # wider integers (arithmetic on pixel arrays) keep their values: 0-255 data stays
+        # 0-255, not 0-255 out of 2**63
+        "int64": u8.astype(np.int64),
+        "int32-rgb": np.repeat(u8[..., None], 3, -1).astype(np.int32),
     }
     ref = detect_ellipses(variants["float"])
     assert len(ref) == 2

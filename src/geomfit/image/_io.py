@@ -93,10 +93,12 @@ def _check(arr, name: str) -> np.ndarray:
 
 
 def _to_unit_float(a: np.ndarray) -> np.ndarray:
-    """Integers scaled by their dtype's range; floats are expected in [0, 1] (noise may
-    overshoot a little), and float images with values above 2 are taken as 0-255 data
-    (divided by 255) or, beyond 255, divided by their maximum."""
-    if np.issubdtype(a.dtype, np.integer):
+    """8- and 16-bit integers scaled by their dtype's range; floats are expected in [0, 1]
+    (noise may overshoot a little), and float images with values above 2 are taken as
+    0-255 data (divided by 255) or, beyond 255, divided by their maximum.  Wider integers
+    (int32, int64, ...: what arithmetic on pixel arrays returns) are taken as floats: the
+    range of their dtype (2**63 for int64) would leave 0-255 data without contrast."""
+    if np.issubdtype(a.dtype, np.integer) and a.dtype.itemsize <= 2:
         info = np.iinfo(a.dtype)
         lo = min(info.min, 0)
         return (a.astype(np.float64) - lo) / float(info.max - lo)

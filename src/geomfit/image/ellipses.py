@@ -462,7 +462,9 @@ def detect_ellipses(
     ----------
     image : array_like or path
         Gray ``(H, W)``, RGB ``(H, W, 3)`` or RGBA ``(H, W, 4)`` (composited on white),
-        any integer or float dtype (integers scaled to [0, 1]), or an image file.
+        any integer or float dtype (8- and 16-bit integers scaled to [0, 1] by their
+        dtype's range; floats, and wider integers, as gray levels in [0, 1], or 0-255
+        where they exceed 2), or an image file.
     sigma : float, default 1.5
         Gaussian smoothing of the edge detector (pixels).  Known limitation: perfectly
         hard-edged (binary, aliased) images, such as thresholded masks, can break the edge
