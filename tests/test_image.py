@@ -1058,6 +1058,27 @@ def test_epipolar_with_too_few_features_is_a_status_not_an_error():
     res = epipolar_geometry(tiny, np.zeros((40, 30)))
     assert res.status == Status.TOO_FEW_POINTS and not res.ok
     assert np.isnan(res.F).all()
+    assert "too few matches" in res.message and res.to_dict()["message"] == res.message
+
+
+def test_planar_pair_is_degenerate_and_says_why(motorcycle):
+    """Two views of one plane (the left image and its projective warp) fit a homography:
+    F is not determined.  The result says so (status DEGENERATE, NaN F, a message naming
+    the homography), not an arbitrary F of the pencil that fits the matches."""
+    from skimage.transform import ProjectiveTransform, warp
+
+    from geomfit import Status
+
+    left = motorcycle[0]
+    H = ProjectiveTransform(np.array([[0.9, 0.1, 20.0], [-0.05, 0.95, 10.0], [1e-4, 5e-5, 1.0]]))
+    warped = warp(left, H.inverse, output_shape=left.shape[:2])
+    res = epipolar_geometry(left, warped, n_keypoints=1000)
+    assert res.inliers.sum() >= 100  # plenty of good matches ...
+    assert res.status == Status.DEGENERATE and not res.ok and np.isnan(res.F).all()
+    assert "homography" in res.message  # ... that do not determine F
+    assert res.fit._extra["planar"]
+    ok = epipolar_geometry(*motorcycle[:2], n_keypoints=1000)
+    assert ok.ok and not ok.fit._extra["planar"] and ok.message == "converged"
 
 
 # --------------------------------------------------------------------------- CLI

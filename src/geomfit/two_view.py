@@ -346,7 +346,7 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
     0.5 and 3 (threshold 4.2: all 600 flagged); seed 002's two-plane and sphere scenes
     give at least 35 and 12.9 at sigma = 3 px (none flagged).  Near-planar scenes at
     large noise are flagged too (their F is not determined either).  ``J_H`` is :func:`homography_sampson_cost`;
-    ``_extra["homography_cost"]`` keeps it.
+    ``_extra["homography_cost"]`` keeps it, ``_extra["planar"]`` which problems it flagged.
     """
     st = np.array(res.status)
     usable = (st == int(Status.OK)) | (st == int(Status.MAX_ITER))
@@ -388,7 +388,8 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
         flat_bad[cand[keep_bad]] = True
         bad = flat_bad.reshape(bad.shape)
     if not np.any(bad):
-        return FundamentalFit(**{**_fields(res), "_extra": dict(res._extra, homography_cost=jh_user)})
+        return FundamentalFit(**{**_fields(res), "_extra": dict(res._extra, homography_cost=jh_user,
+                                                               planar=np.zeros(st.shape, dtype=bool))})
     st = np.where(bad, int(Status.DEGENERATE), st)
     nanv = bad[..., None]
     base = res._cov_fn
@@ -408,7 +409,7 @@ def _planar_check(res: FundamentalFit, data, weights, cov) -> FundamentalFit:
         sigma=np.where(bad, np.nan, res.sigma),
         model=res.model,
         _cov_fn=cov_fn,
-        _extra=dict(res._extra, homography_cost=jh_user),
+        _extra=dict(res._extra, homography_cost=jh_user, planar=bad),
     )
 
 

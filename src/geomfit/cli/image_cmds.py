@@ -208,7 +208,7 @@ def run_epipolar(args) -> int:
     if not res.ok:
         import sys
 
-        print(f"geomfit: could not estimate the epipolar geometry ({res.status.describe()})",
+        print(f"geomfit: could not estimate the epipolar geometry ({res.message})",
               file=sys.stderr)
         return 1
     return 0

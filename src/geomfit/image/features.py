@@ -77,10 +77,23 @@ class EpipolarResult:
     def ok(self) -> bool:
         return self.status in (Status.OK, Status.MAX_ITER)
 
+    @property
+    def message(self) -> str:
+        """What the status means for this pair, in words."""
+        if self.status == Status.TOO_FEW_POINTS:
+            return (f"too few matches: {int(self.inliers.sum())} inliers of {len(self.matches)} "
+                    "matches, 8 needed")
+        extra = getattr(self.fit, "_extra", None) or {}
+        if self.status == Status.DEGENERATE and bool(np.any(extra.get("planar", False))):
+            return (f"the {int(self.inliers.sum())} inlier matches fit one homography (a planar "
+                    "scene, or a camera that only rotated): they do not determine F")
+        return self.status.describe()
+
     def to_dict(self) -> dict:
         med = float(np.median(self.residuals[self.inliers])) if self.inliers.any() else float("nan")
         return {
             "status": self.status.name,
+            "message": self.message,
             "F": np.asarray(self.F).tolist(),
             "n_matches": len(self.matches),
             "n_inliers": int(self.inliers.sum()),
