@@ -26,6 +26,7 @@ from geomfit.image.edges import EdgePoints, join_chains
 from geomfit.image.ellipses import _conic_eval, _similar
 from geomfit.image.synthetic import (
     Shape,
+    SyntheticScene,
     over_background,
     random_scene,
     render,
@@ -577,6 +578,30 @@ def test_bridge_counts_the_gap_inside_the_image():
         assert E._bridge(c, ab, 0.0, pa, pb, pts, (h, 200)) == pytest.approx(with_shape)
         assert E._bridge(c, ab, 0.0, pa, pb, np.concatenate([pa, pb]), (h, 200)) == 0.0
 
+
+
+def test_small_dots_are_found_whole(monkeypatch):
+    """Dots of 5.5-7 x 3.6-4.4 px (a calibration target seen from far): their tips are
+    sharper than split_arcs' corner radius, so their chains fall apart into pieces too
+    short for an arc; a chain that runs round most of one small ellipse and fits it is
+    kept whole (``_whole_small_ellipses``).  With ``min_axis=3`` all are found, to 0.05 px
+    in centre and 0.2 px in semi-axes; without the rule a third of them."""
+    rng = np.random.default_rng(0)
+    shapes = [
+        Shape("ellipse", 0.1, center=(25 + 36 * j + rng.uniform(-2, 2), 25 + 35 * i + rng.uniform(-2, 2)),
+              semi_axes=(float(rng.uniform(5.5, 7)), float(rng.uniform(3.6, 4.4))),
+              angle=float(rng.uniform(-1.5, 1.5)))
+        for i in range(3) for j in range(4)
+    ]
+    img = render((110, 160), shapes, 0.9) + 0.01 * rng.standard_normal((110, 160))
+    truth = truth_of(shapes, (110, 160), 0.9)
+    scene = SyntheticScene(image=img, clean=img, shapes=shapes, ellipses=truth, noise=0.01)
+    s = score_detections(scene, detect_ellipses(img, min_axis=3))
+    assert not s.missed and s.false_positives == 0
+    assert len(s.errors) == 12 and max(e[1] for e in s.errors) < 0.05 and max(e[2] for e in s.errors) < 0.2
+    assert detect_ellipses(img) == []  # the default min_axis (6 px) leaves them out
+    monkeypatch.setattr(E, "LOOP_POINTS", 0)
+    assert len(score_detections(scene, detect_ellipses(img, min_axis=3)).missed) >= 6
 
 
 def test_bridge_counts_an_occluded_gap():

@@ -610,10 +610,89 @@ def _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, preclaim
     join = join and JOIN_GAP > 0
     chains = edge_chains(ep, min_length=min(JOIN_MIN, min_arc_points) if join else min_arc_points)
     arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_points=min_arc_points)
+    arcs = _whole_small_ellipses(ep, arcs, chains, settings["min_axis"])
     adjacent = _adjacent_arcs(ep, arcs, chains, min_arc_points) if join else None
     found = _grow_and_fit(ep, arcs, **settings, edge_sigma=sigma, adjacent=adjacent,
                           preclaimed=None if preclaim is None else preclaim(ep))
     return ep, arcs, found
+
+
+def _whole_small_ellipses(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], min_axis: float) -> Arcs:
+    """Keep whole the chains that run round most of a small ellipse.
+
+    :func:`~geomfit.image.edges.split_arcs` cuts a chain where its normal turns faster
+    than ``1 / SPLIT_MIN_RADIUS`` (corners); an ellipse whose tips are sharper than that
+    (tip radius ``b^2 / a`` under 6 px: a 6 x 4 px dot, an 8 x 5 marker) falls apart
+    into pieces shorter than an arc, and nothing seeds it.  A chain of at least
+    ``LOOP_POINTS`` points (or two chains of at least half as many whose ends meet
+    pairwise within ``JOIN_GAP`` px: a loop cut at both tips) whose normal turns by
+    ``LOOP_TURNING`` or more in all, and whose own
+    HyperLS fit is such an ellipse (semi-minor axis >= ``min_axis``, RMS <=
+    ``LOOP_RESIDUAL`` px and every point within ``LOOP_MAX_DIST``; in a noise-limited
+    image at least ``LOC_RESIDUAL`` and twice that times the expected localization noise),
+    becomes one arc in place of the pieces it was cut into (0 points: off)."""
+    if LOOP_POINTS <= 0:
+        return arcs
+    def turning(ch):
+        nrm = ep.normal[ch]
+        phi = np.unwrap(np.arctan2(nrm[:, 1], nrm[:, 0]))
+        return abs(float(phi[-1] - phi[0]))
+
+    short = [c for c in chains if LOOP_POINTS // 2 <= c.size <= LOOP_MAX_POINTS]
+    cand = [(c, turning(c)) for c in short if c.size >= LOOP_POINTS]
+    # a loop cut in two (junction pixels cut out at both tips, whose normals turn too fast
+    # to join the ends): two chains whose ends meet pairwise within JOIN_GAP px
+    if len(short) >= 2:
+        ns = len(short)
+        ends = np.concatenate([ep.xy[[c[0] for c in short]], ep.xy[[c[-1] for c in short]]])  # (2S, 2)
+        p, q = _ndi.pairs_within(ends, JOIN_GAP)  # end p (chain p % S) near end q
+        ci, cj, other_p, other_q = p % ns, q % ns, (p + ns) % (2 * ns), (q + ns) % (2 * ns)
+        meet = (ci < cj) & (np.linalg.norm(ends[other_p] - ends[other_q], axis=-1) <= JOIN_GAP)
+        meet &= p < ns  # (each configuration once: from short[i]'s start)
+        for i, j, qi in zip(ci[meet].tolist(), cj[meet].tolist(), q[meet].tolist()):
+            # short[i]'s start meets short[j]'s start (qi < S) or end: the loop runs on
+            # from short[i]'s end through short[j] back to short[i]'s start
+            cj_ = short[j][::-1] if qi < ns else short[j]
+            if short[i].size + cj_.size >= LOOP_POINTS:
+                cand.append((np.concatenate([short[i], cj_]), turning(short[i]) + turning(cj_)))
+    cand = [c for c in cand if c[1] >= np.deg2rad(LOOP_TURNING) and c[0].size <= LOOP_MAX_POINTS]
+    cand.sort(key=lambda c: -c[0].size)
+    if not cand:
+        return arcs
+    pts, w = _padded([c for c, _ in cand], ep.xy)
+    fit = _fit_batch(pts, w, "hyper_ls")
+    u = np.where(np.isfinite(fit.u), fit.u, 0.0)
+    res = np.where(np.isfinite(fit.residuals), np.abs(fit.residuals), np.inf)
+    ok, _, semi, _ = _valid_ellipse(u, min_axis, np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tip = semi[:, 1] ** 2 / semi[:, 0]
+    loc = _loc_noise([c for c, _ in cand], ep)  # (0 unless noise-limited)
+    ok &= np.asarray(fit.ok) & (tip < SPLIT_MIN_RADIUS)
+    ok &= _rms(np.where(w > 0, res, 0.0), w) <= np.maximum(LOOP_RESIDUAL, LOC_RESIDUAL * loc)
+    ok &= np.all((res <= np.maximum(LOOP_MAX_DIST, 2 * LOC_RESIDUAL * loc)[:, None]) | (w == 0), -1)
+    keep = np.flatnonzero(ok)
+    if keep.size == 0:
+        return arcs
+    taken = np.zeros(len(ep), dtype=bool)
+    whole = []
+    for k in keep:  # (longest first; each point in one whole chain)
+        ch = cand[k][0]
+        if not taken[ch].any():
+            taken[ch] = True
+            whole.append(k)
+    index, turning, length = [], [], []
+    for g, t, ln in zip(arcs.index, arcs.turning, arcs.length):
+        if not taken[g].any():
+            index.append(g)
+            turning.append(t)
+            length.append(ln)
+    for k in whole:
+        ch = cand[k][0]
+        p = ep.xy[ch]
+        index.append(ch)
+        turning.append(cand[k][1])
+        length.append(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()))
+    return Arcs(index=index, turning=np.asarray(turning, dtype=float), length=np.asarray(length, dtype=float))
 
 
 def _explained(found: list[DetectedEllipse], xy: np.ndarray, normal: np.ndarray | None, tol: float,
@@ -1797,6 +1876,16 @@ PAIR_SHORT_BRIDGE = 0.8
 #: false detection on a scene of thin ellipses, with 0)
 BRIDGE_MARGIN = 2.0
 BRIDGE_INSIDE = 0.15
+#: chains kept whole as arcs (``_whole_small_ellipses``): at least LOOP_POINTS points (0:
+#: off; at most LOOP_MAX_POINTS), the normal turning >= LOOP_TURNING degrees, their fit an
+#: ellipse with tip radius under SPLIT_MIN_RADIUS (split_arcs' corner radius) and RMS <=
+#: LOOP_RESIDUAL px, no point beyond LOOP_MAX_DIST px
+LOOP_POINTS = 12
+LOOP_MAX_POINTS = 400
+LOOP_TURNING = 200.0
+LOOP_RESIDUAL = 0.12
+LOOP_MAX_DIST = 0.5
+SPLIT_MIN_RADIUS = 6.0
 #: occlusion as bridge evidence (``_occluded_bins``): a gap explained by edge points and
 #: occluded bins for >= OCCLUDED_BRIDGE of it counts as covered that much (> 1: off);
 #: samples OCCLUDED_DIST sigma inside and outside the ellipse, no edge below
