@@ -538,10 +538,13 @@ def detect_ellipses(
 
     Notes
     -----
-    Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
+    A chain that runs round most of a small ellipse whose tips the arc splitter cuts as
+    corners is kept whole as one arc (``_whole_small_ellipses``: dots of 6 x 4 px, with a
+    lower ``min_axis``).  Hypotheses come from single arcs (grown, fitted, accepted) and then from pairs of the
     remaining arcs (``_seed_pairs``: compatible with one convex curve, their union an
     ellipse they determine, accepted only where edge points cover at least
-    ``PAIR_BRIDGE`` of one of the two gaps between the two arcs), then from the arcs of
+    ``PAIR_BRIDGE`` of one of the two gaps between the two arcs, or where the gap lies
+    under another object, ``OCCLUDED_BRIDGE``), then from the arcs of
     weakly supported detections again (``RECONSIDER``: a wrong early fit may hold the arcs
     of a better ellipse, which then replaces it), and last from pairs of
     free arcs that follow each other along one edge across a junction gap
