@@ -636,6 +636,7 @@ def _whole_small_ellipses(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], 
     becomes one arc in place of the pieces it was cut into (0 points: off)."""
     if LOOP_POINTS <= 0:
         return arcs
+
     def turning(ch):
         nrm = ep.normal[ch]
         phi = np.unwrap(np.arctan2(nrm[:, 1], nrm[:, 0]))
@@ -683,19 +684,13 @@ def _whole_small_ellipses(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], 
         if not taken[ch].any():
             taken[ch] = True
             whole.append(k)
-    index, turning, length = [], [], []
-    for g, t, ln in zip(arcs.index, arcs.turning, arcs.length):
-        if not taken[g].any():
-            index.append(g)
-            turning.append(t)
-            length.append(ln)
-    for k in whole:
-        ch = cand[k][0]
-        p = ep.xy[ch]
-        index.append(ch)
-        turning.append(cand[k][1])
-        length.append(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()))
-    return Arcs(index=index, turning=np.asarray(turning, dtype=float), length=np.asarray(length, dtype=float))
+    kept = [i for i, g in enumerate(arcs.index) if not taken[g].any()]  # the pieces of others
+    index = [arcs.index[i] for i in kept] + [cand[k][0] for k in whole]
+    turn = [float(arcs.turning[i]) for i in kept] + [cand[k][1] for k in whole]
+    length = [float(arcs.length[i]) for i in kept] + [
+        float(np.linalg.norm(np.diff(ep.xy[cand[k][0]], axis=0), axis=-1).sum()) for k in whole
+    ]
+    return Arcs(index=index, turning=np.asarray(turn, dtype=float), length=np.asarray(length, dtype=float))
 
 
 def _explained(found: list[DetectedEllipse], xy: np.ndarray, normal: np.ndarray | None, tol: float,
@@ -1413,9 +1408,10 @@ def _occluded_bins(center, semi, rot, tc: np.ndarray, pa: np.ndarray, pb: np.nda
     object: no edge across the ellipse there and an intensity unlike both sides of it.
 
     The smoothed image is sampled ``OCCLUDED_DIST * sigma`` px inside and outside the
-    ellipse at each bin, and next to the points of its two arcs ``pa``, ``pb``: the median
-    inside the arcs is the ellipse's own intensity, the medians outside each arc its
-    surroundings there, and their difference the contrast ``C``.  A bin is occluded when
+    points of the ellipse's two arcs ``pa``, ``pb`` (the median inside is the ellipse's own
+    intensity, the medians outside each arc its surroundings there, and their difference
+    the contrast ``C``) and ``OCCLUDED_GAP_DIST * sigma`` px inside and outside the
+    ellipse at each bin (nearer: bins close to an occluder's edge still read it).  A bin is occluded when
     its two samples differ by less than ``OCCLUDED_EDGE * C`` (no boundary of the ellipse
     runs there) and their mean differs from the ellipse's and from each surrounding's by
     more than ``OCCLUDED_DIFF * C`` (neither the ellipse nor what lies around it: an
