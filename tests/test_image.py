@@ -395,7 +395,10 @@ def test_bad_noise_parameter():
 def test_fragments_of_one_ellipse_are_merged(monkeypatch):
     """Scene 99 at noise 0.05: the two sides of a 17.9 x 9.8 ellipse are grown separately
     and come out as two partial detections 3 px off; ``_merge_fragments`` fits their union
-    (it passes the merge test) and reports one ellipse within 0.1 px."""
+    (it passes the merge test) and reports one ellipse within 0.1 px.  (Its tips, of
+    radius 5.4 px, are cut as corners, and one chain runs round it: kept whole by
+    ``_whole_small_ellipses`` it is found whole anyway, so the counterfactual switches
+    that off too.)"""
     import geomfit.image.ellipses as E
 
     scene = random_scene(99, noise=0.05)
@@ -411,6 +414,9 @@ def test_fragments_of_one_ellipse_are_merged(monkeypatch):
     assert s.false_positives == 0 and s.missed == [] and len(near) == 1
     assert np.hypot(*(near[0].center - truth.center)) < 0.1
     assert np.abs(near[0].semi_axes - truth.semi_axes).max() < 0.2
+    monkeypatch.setattr(E, "LOOP_POINTS", 0)
+    s, near = on_truth()  # the fragments, merged
+    assert s.missed == [] and len(near) == 1 and np.hypot(*(near[0].center - truth.center)) < 0.1
     monkeypatch.setattr(E, "MERGE_FRAGMENTS", False)
     _, near = on_truth()
     assert len(near) == 2
