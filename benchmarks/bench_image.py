@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 0]
                                        [--jobs 1] [--list] [--no-timing] [--variant V]
+                                       [--dots R] [--min-axis M]
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
@@ -18,7 +19,10 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
   many px, out of focus), ``dim0.3`` (gray levels and noise times 0.3 about 0.5:
   underexposed), ``jpeg50`` (JPEG at quality 50), ``shading`` (illumination 0.6-1.4x
   across the image), ``grass`` / ``gravel`` (the shapes over a crop of that scikit-image
-  texture at 0.3 contrast: a textured low-contrast background).
+  texture at 0.3 contrast: a textured low-contrast background).  ``--dots R`` scores
+  calibration-like grids of 63 dots of radius R px under random affine views instead
+  (``geomfit.image.synthetic.dot_grid``); ``--min-axis`` is passed to ``detect_ellipses``
+  (dots of R = 6 px have semi-minor axes of 3.6-6 px, under its default of 6).
 """
 
 from __future__ import annotations
@@ -105,18 +109,18 @@ def degrade(img: np.ndarray, variant: str) -> np.ndarray:
     raise ValueError(f"unknown variant {variant!r}")
 
 
-def _scene(seed: int, variant: str = "none"):
+def _scene(seed: int, variant: str = "none", dots: float = 0.0, min_axis: float | None = None):
     from geomfit.image import detect_ellipses
-    from geomfit.image.synthetic import random_scene, score_detections
+    from geomfit.image.synthetic import dot_grid, random_scene, score_detections
 
-    sc = random_scene(seed)
+    sc = dot_grid(seed, radius=dots) if dots > 0 else random_scene(seed)
     if variant in ("grass", "gravel"):
         sc = on_texture(sc, variant, seed)
         img = sc.image
     else:
         img = degrade(sc.image, variant)
     t0 = time.perf_counter()
-    det = detect_ellipses(img)
+    det = detect_ellipses(img) if min_axis is None else detect_ellipses(img, min_axis=min_axis)
     dt = time.perf_counter() - t0
     score = score_detections(sc, det)
     n90 = sum(t.visible_deg >= 90 for t in sc.ellipses)
@@ -137,6 +141,9 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="name each miss, false detection, accuracy failure")
     ap.add_argument("--no-timing", action="store_true", help="skip the coffee / motorcycle timings")
     ap.add_argument("--variant", choices=VARIANTS, default="none", help="degrade the synthetic scenes")
+    ap.add_argument("--dots", type=float, default=0.0, metavar="R",
+                    help="score grids of dots of radius R px instead (synthetic.dot_grid, 400 x 300)")
+    ap.add_argument("--min-axis", type=float, default=None, help="detect_ellipses(min_axis=...)")
     args = ap.parse_args(argv)
 
     if not args.no_timing:
@@ -148,9 +155,9 @@ def main(argv=None) -> int:
         from multiprocessing import Pool
 
         with Pool(args.jobs) as pool:
-            results = pool.starmap(_scene, [(s, args.variant) for s in seeds])
+            results = pool.starmap(_scene, [(s, args.variant, args.dots, args.min_axis) for s in seeds])
     else:
-        results = [_scene(s, args.variant) for s in seeds]
+        results = [_scene(s, args.variant, args.dots, args.min_axis) for s in seeds]
     tp = fp = n90 = found90 = 0
     errs, total = [], 0.0
     for seed, dt, score, n, info in results:
@@ -168,7 +175,8 @@ def main(argv=None) -> int:
                     print(f"seed {seed}: full #{i} off: centre {ce:.2f} px, semi-axes {ae:.2f} px, "
                           f"angle {ang:.2f} deg (b/a {ratio:.2f})")
     errs = np.array(errs).reshape(-1, 4)
-    print(f"\nsynthetic 240x320 scenes {seeds.start}..{seeds.stop - 1}"
+    kind = f"dot grids (radius {args.dots:g})" if args.dots > 0 else "synthetic 240x320 scenes"
+    print(f"\n{kind} {seeds.start}..{seeds.stop - 1}"
           f"{'' if args.variant == 'none' else ' (' + args.variant + ')'}: "
           f"{total / args.scenes * 1000:.0f} ms per image")
     print(f"precision {tp}/{tp + fp} = {tp / max(tp + fp, 1):.3f}; recall (>= 90 deg visible) "

@@ -586,6 +586,19 @@ def test_bridge_counts_the_gap_inside_the_image():
 
 
 
+def test_dot_grid_truth():
+    """``synthetic.dot_grid``: 63 dots, all fully visible, of one shape (a circle under
+    the view), inside the image; detected at the default settings for 10 px dots."""
+    from geomfit.image.synthetic import dot_grid
+
+    sc = dot_grid(1, radius=10.0)
+    assert len(sc.ellipses) == 63 and all(t.full for t in sc.ellipses)
+    axes = np.array([t.semi_axes for t in sc.ellipses])
+    assert np.ptp(axes, axis=0).max() < 1e-9 and 6.0 <= axes[0, 1] <= axes[0, 0] <= 12.5
+    s = score_detections(sc, detect_ellipses(sc.image))
+    assert not s.missed and s.false_positives == 0
+
+
 def test_small_dots_are_found_whole(monkeypatch):
     """Dots of 5.5-7 x 3.6-4.4 px (a calibration target seen from far): their tips are
     sharper than split_arcs' corner radius, so their chains fall apart into pieces too

@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = [
     "Shape", "TrueEllipse", "SyntheticScene", "SceneScore", "render", "random_scene", "ellipse_boundary",
-    "over_background", "score_detections",
+    "over_background", "score_detections", "dot_grid",
 ]
 
 
@@ -284,6 +284,58 @@ def random_scene(
     return SyntheticScene(
         image=img, clean=clean, shapes=shapes, ellipses=truth_of(shapes, shape, background), noise=noise
     )
+
+
+def dot_grid(
+    rng: np.random.Generator | int | None = None,
+    shape: tuple[int, int] = (300, 400),
+    radius: float = 6.0,
+    spacing: float = 30.0,
+    rows: int = 7,
+    cols: int = 9,
+    value: float = 0.1,
+    background: float = 0.9,
+    noise: float = 0.01,
+    supersample: int = 4,
+) -> SyntheticScene:
+    """A calibration target seen obliquely: a ``rows x cols`` grid of dark circles of
+    ``radius`` px, ``spacing`` px apart, under a random affine view (rotation within
+    +-0.5 rad, the grid compressed to 0.6-1.0 along one axis, scaled 0.9-1.1 along the
+    other, sheared by up to 0.3), so every dot is an ellipse of the same shape.
+
+    Parameters
+    ----------
+    rng : Generator, int or None
+    shape : (H, W)
+    radius, spacing : float
+        Of the circles on the target (pixels before the view).
+    rows, cols : int
+    value, background : float
+        Gray levels of the dots and of the target.
+    noise : float
+        Standard deviation of the additive Gaussian noise.
+
+    Returns
+    -------
+    SyntheticScene
+    """
+    rng = np.random.default_rng(rng)
+    th = rng.uniform(-0.5, 0.5)
+    sx, sy, sh = rng.uniform(0.6, 1.0), rng.uniform(0.9, 1.1), rng.uniform(-0.3, 0.3)
+    view = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]) @ np.array([[sx, sh], [0.0, sy]])
+    u, sv, _ = np.linalg.svd(view)  # a circle of radius r maps to semi-axes r * sv
+    angle = float(np.arctan2(u[1, 0], u[0, 0]))
+    mid = np.array([shape[1] / 2.0, shape[0] / 2.0])
+    shapes = [
+        Shape("ellipse", value, center=tuple(mid + view @ np.array([(j - (cols - 1) / 2) * spacing,
+                                                                      (i - (rows - 1) / 2) * spacing])),
+              semi_axes=(float(sv[0] * radius), float(sv[1] * radius)), angle=angle)
+        for i in range(rows) for j in range(cols)
+    ]
+    clean = render(shape, shapes, background, supersample)
+    img = clean + noise * rng.standard_normal(clean.shape)
+    return SyntheticScene(image=img, clean=clean, shapes=shapes, ellipses=truth_of(shapes, shape, background),
+                          noise=noise)
 
 
 def over_background(
