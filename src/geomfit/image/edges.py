@@ -20,7 +20,7 @@ Coordinates: ``(x, y) = (column, row)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -155,7 +155,7 @@ def edge_points(
         return empty
     gx, gy = gradient(g, sigma)
     smooth = _ndi.gaussian_filter(g, sigma, (0, 0))
-    empty = EdgePoints(empty.xy, empty.normal, empty.strength, empty.rc, (h, w), gstd, sigma, smooth=smooth)
+    empty = replace(empty, smooth=smooth)
     mag = np.hypot(gx, gy)
     cand = mag >= low
     cand[:border] = cand[-border:] = False

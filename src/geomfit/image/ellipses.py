@@ -612,7 +612,8 @@ def _detect_at(gray, sigma, low, high, noise, min_arc_points, settings, preclaim
     # those of >= min_arc_points for the arcs (edge_chains gives the same chains either way)
     join = join and JOIN_GAP > 0
     chains = edge_chains(ep, min_length=min(JOIN_MIN, min_arc_points) if join else min_arc_points)
-    arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_points=min_arc_points)
+    arcs = split_arcs(ep, [ch for ch in chains if ch.size >= min_arc_points], min_radius=SPLIT_MIN_RADIUS,
+                      min_points=min_arc_points)
     arcs = _whole_small_ellipses(ep, arcs, chains, settings["min_axis"])
     adjacent = _adjacent_arcs(ep, arcs, chains, min_arc_points) if join else None
     found = _grow_and_fit(ep, arcs, **settings, edge_sigma=sigma, adjacent=adjacent,
@@ -1877,7 +1878,7 @@ BRIDGE_MARGIN = 2.0
 BRIDGE_INSIDE = 0.15
 #: chains kept whole as arcs (``_whole_small_ellipses``): at least LOOP_POINTS points (0:
 #: off; at most LOOP_MAX_POINTS), the normal turning >= LOOP_TURNING degrees, their fit an
-#: ellipse with tip radius under SPLIT_MIN_RADIUS (split_arcs' corner radius) and RMS <=
+#: ellipse with tip radius under SPLIT_MIN_RADIUS (the corner radius _detect_at gives split_arcs) and RMS <=
 #: LOOP_RESIDUAL px, no point beyond LOOP_MAX_DIST px
 LOOP_POINTS = 12
 LOOP_MAX_POINTS = 400
