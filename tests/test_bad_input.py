@@ -380,20 +380,20 @@ def test_errors_are_raised_before_any_work(monkeypatch):
         return orig(*a, **k)
 
     monkeypatch.setattr(fit_module, "build_problem", spy)
-    orig_fast = fit_module._run_fast
+    native = sys.modules["geomfit._native"]
+    orig_core = native.core
 
-    def spy_fast(*a, **k):
+    def spy_core():
         calls.append(2)
-        return orig_fast(*a, **k)
+        return orig_core()
 
-    monkeypatch.setattr(fit_module, "_run_fast", spy_fast)
+    monkeypatch.setattr(native, "core", spy_core)
     g = good_points(seed=14)
-    quiet_fit(g, "heiv")
+    quiet_fit(g, "fns", backend="numpy")
     assert calls == [1]  # the spy is in the path (generic)
     calls.clear()
-    monkeypatch.setattr(fit_module, "FAST_MIN_PROBLEMS", 1)
     quiet_fit(g, "fns")
-    assert calls == [2]  # ... and the moment-based conic kernels
+    assert calls == [2]  # ... and the native kernels
     calls.clear()
     for kw in (
         {"tol": -1.0},

@@ -43,7 +43,9 @@ def test_fns_never_above_its_start():
     assert np.all(safe.ok)
     assert np.mean(safe.converged) > 0.95
     assert np.all(safe.cost <= ta.cost * (1 + 1e-9))
-    assert np.all(safe.cost <= plain.cost * (1 + 1e-9))
+    # (where plain FNS gave a result at all: on these 7-point sets at sigma = 3 its
+    # iterates are chaotic and can break down, NUMERICAL, on either backend)
+    assert np.all((safe.cost <= plain.cost * (1 + 1e-9))[plain.ok])
     for m in ("heiv", "pgn"):
         g = geomfit.fit_conic(x, method=m, errors="nan")
         assert np.all(g.cost <= ta.cost * (1 + 1e-9)), m

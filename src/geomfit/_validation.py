@@ -13,8 +13,23 @@ __all__ = ["as_points", "as_correspondences", "as_weights", "rescale_weights", "
 ERRORS_MODES = ("raise", "warn", "nan")
 
 
+def check_real(x, name: str):
+    """Refuse complex, string, object and boolean arrays with a message (numpy would cast
+    complex numbers to real with a warning, or fail with an error of its own)."""
+    kind = x.dtype.kind if isinstance(x, np.ndarray) else None
+    if kind is None:
+        try:
+            kind = np.asarray(x).dtype.kind
+        except (TypeError, ValueError):
+            return
+    if kind not in "iuf":
+        what = {"c": "complex", "U": "string", "S": "string", "O": "object", "b": "boolean"}.get(kind, kind)
+        raise ShapeError(f"Expected {name} as a real numeric array, got {what} data")
+
+
 def as_points(x, d: int, name: str = "points") -> np.ndarray:
     """Convert to a float64 array of shape ``(..., N, d)`` (a copy; input untouched)."""
+    check_real(x, name)
     try:
         arr = np.array(x, dtype=float, copy=True)
     except (TypeError, ValueError) as exc:
@@ -49,6 +64,7 @@ def as_correspondences(x1, x2) -> np.ndarray:
 def as_weights(w, shape: tuple[int, ...]) -> np.ndarray:
     """Per-point weights broadcast to ``shape`` = ``(..., N)``; must be >= 0 (NaN allowed:
     it marks the problem as non-finite)."""
+    check_real(w, "weights")
     try:
         arr = np.array(w, dtype=float, copy=True)
     except (TypeError, ValueError) as exc:
@@ -106,6 +122,7 @@ def as_point_cov(cov, shape: tuple[int, ...], d: int) -> np.ndarray:
     Accepts ``(d, d)`` for all points or ``(..., N, d, d)``.  Each must be symmetric
     positive semidefinite (checked up to round-off).
     """
+    check_real(cov, "cov")
     try:
         arr = np.array(cov, dtype=float, copy=True)
     except (TypeError, ValueError) as exc:
@@ -140,6 +157,8 @@ def check_errors_mode(errors: str) -> str:
 
 
 def check_tol(tol, max_iter) -> tuple[float, int]:
+    if type(tol) is float and type(max_iter) is int and 0 < tol < np.inf and max_iter >= 1:
+        return tol, max_iter  # the common case, without the ABC checks below
     if not isinstance(tol, numbers.Real) or not np.isfinite(tol) or tol <= 0:
         raise InvalidParameterError(f"tol must be a positive finite number, got {tol!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) or max_iter < 1:

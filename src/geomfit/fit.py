@@ -21,6 +21,7 @@ from ._validation import (
     rescale_weights,
     sigma_hat,
 )
+from . import _native
 from .errors import (
     ConvergenceWarning,
     DegenerateInputError,
@@ -29,7 +30,6 @@ from .errors import (
     ShapeError,
     Status,
 )
-from .methods import _conic_fast
 from .methods._problem import Problem
 from .methods._registry import MethodContext, get_method
 from .models import ConicModel
@@ -77,6 +77,9 @@ def _rows_finite(x: np.ndarray) -> np.ndarray:
 
 
 def _handle_errors(res: FitResult, errors: str) -> None:
+    st = res.status
+    if not (st.item() if st.ndim == 0 else st.any()):  # all OK (status 0): nothing to do
+        return
     failed = res.failed_indices()
     if failed and errors == "raise":
         raise DegenerateInputError(res.message(), indices=failed, status=res.status)
@@ -108,7 +111,6 @@ def _QUIET_FP(func):
     return inner
 
 
-@_QUIET_FP
 def fit(
     model,
     data,
@@ -122,6 +124,8 @@ def fit(
     errors: str = "raise",
     normalize_data: bool | None = None,
     hyperaccurate: bool = False,
+    backend: str = "auto",
+    n_threads: int | None = None,
     **options,
 ) -> FitResult:
     """Fit ``model`` to batched data with a registered method.
@@ -162,6 +166,17 @@ def fit(
         Apply the hyperaccurate correction of seed 001 to the estimate
         (:func:`geomfit.hyperaccurate_correction`; ML methods only: ``fns``,
         ``ml``, ``heiv``, ``pgn``).
+    backend : {"auto", "native", "numpy"}, default "auto"
+        ``"auto"``: the compiled kernel where one exists (:data:`geomfit.NATIVE_METHODS`
+        for the built-in :class:`~geomfit.ConicModel`, with the default
+        ``normalize_data``), else the NumPy generic path; ``"native"``: insist on the
+        kernel (:class:`~geomfit.InvalidParameterError` if there is none);
+        ``"numpy"``: the generic path, the definition of every method and the path of
+        models written in Python.  Both give the same results (u to 1e-9, the same
+        status).
+    n_threads : int, optional
+        Threads of the native kernels (default: all cores; small batches run on the
+        calling thread).  Results are bit-identical for any thread count.
     **options
         Method-specific options (see ``METHODS[name].options``).
 
@@ -190,6 +205,36 @@ def fit(
         raise InvalidParameterError(
             f"method {method!r} enforces internal constraints and the {model.name} model has none"
         )
+    backend = _native.check_backend(backend)
+    nthr = _native.check_threads(n_threads)
+    if backend != "numpy":
+        if _native.has_kernel(model, spec.name, options, normalize_data):
+            data, weights = _pad_if_ragged(data, weights, cov, model.point_dim)
+            res = _native.fit_conic_native(
+                model, data, spec.name, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
+                u0=u0, options=options, n_threads=nthr,
+            )
+            if hyperaccurate:
+                from .corrections import hyperaccurate_correction
+
+                res = hyperaccurate_correction(res, data, weights=weights, cov=cov)
+            _handle_errors(res, errors)
+            return res
+        if backend == "native":
+            raise InvalidParameterError(
+                f"no native kernel for method {spec.name!r} on the {model.name} model with "
+                f"these options (kernels: {', '.join(_native.NATIVE_METHODS)} on ConicModel, "
+                "default normalize_data); use backend='auto' or 'numpy'"
+            )
+    return _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors,
+                      normalize_data, hyperaccurate, options)
+
+
+@_QUIET_FP
+def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, normalize_data,
+               hyperaccurate, options) -> FitResult:
+    """The generic path of :func:`fit` (arguments checked)."""
+    method = spec.name
     d, n = model.point_dim, model.n
     data, weights = _pad_if_ragged(data, weights, cov, d)
     x = as_points(data, d)
@@ -259,15 +304,6 @@ def fit(
     resid = np.full((pts, npts), np.nan)
     cov_parts: list = []
     extra_parts: list = []
-    if good.size and _fast_eligible(model, spec, covf, u0a, normalize_data, options, good.size):
-        # (problems with rescaled weights take the generic path: the O(1/N) terms of
-        # HyperLS count points, Problem.wscale)
-        scaled = np.zeros(good.size, dtype=bool) if wfac is None else wfac[good] != 1.0
-        rest = _run_fast(
-            model, spec, xf, wf, finite, good[~scaled], tol, max_iter, options,
-            u, status, n_iter, cost, resid, cov_parts, unit_weights,
-        ) if (~scaled).any() else good[:0]
-        good = np.sort(np.concatenate([rest, good[scaled]]))
     # the batch is processed in chunks of about CHUNK_POINTS points, so that memory stays
     # bounded for huge batches and one chunk's temporaries stay in cache (5,000 problems
     # of 100 points: 24-30% faster for HyperLS and FNS with the other core busy, about
@@ -305,7 +341,7 @@ def fit(
         if do_norm:
             m_deg, u_deg = prob.moment(), un
         else:
-            xd, kd, _ = model.similarity_normalize(xg, wg)
+            xd, kd, sd = model.similarity_normalize(xg, wg)
             xid = model.embed(xd)
             m_deg = np.swapaxes(xid, -1, -2) @ (wg[..., None] * xid)
             u_deg = normalize(safe_solve(kd, un[..., None])[0][..., 0])
@@ -314,6 +350,12 @@ def fit(
         un = np.where(failed[:, None], np.nan, un)
         s_dist, jcost = prob.sampson(np.where(failed[:, None], 0.0, un))
         ug, flip = _user_vector(model, kmat, un)
+        if isinstance(model, ConicModel):
+            if do_norm:
+                ex = _conic_norm_extra(model, xg, xn, wg, scale, un, kmat, ug)
+            else:
+                ex = _conic_norm_extra(model, xg, xd, wg, sd, u_deg, kd, ug)
+            extra_parts[-1] = {**extra_parts[-1], **ex}
         u[gi] = ug
         status[gi] = st
         n_iter[gi] = out.n_iter
@@ -371,12 +413,17 @@ def fit(
     return res
 
 
-#: smallest batch that takes the moment-based conic kernels (FNS; ``ls``, ``taubin`` and
-#: ``hyper_ls`` from FAST_MIN_PROBLEMS // FAST_ALGEBRAIC_DIV problems: their kernel has
-#: less fixed overhead, and above ~8 problems of >= 20 points it is the quicker one,
-#: 2-4x at 300 points: notes/DESIGN-NOTES.md)
-FAST_MIN_PROBLEMS = 96
-FAST_ALGEBRAIC_DIV = 12
+def _conic_norm_extra(model, x, xn, w, scale, un, kmat, ug) -> dict:
+    """``u_norm`` (P, 6) and ``norm`` (P, 3) = (centroid, RMS radius in pixels): the fit in
+    the coordinates ``(x - c) / rms`` (with f0 = 1), signed like the user's ``u``, from
+    which :attr:`ConicFit.ellipse` computes the geometric parameters accurately far from
+    the origin."""
+    s = np.asarray(scale, dtype=float)
+    wsum = np.maximum(np.sum(w, axis=-1), 1e-300)
+    c = np.sum(w[..., None] * (x - xn * s[:, None, None]), axis=-2) / wsum[:, None]
+    uk = normalize(np.einsum("pij,pj->pi", kmat, un))
+    sgn = np.where(np.sum(uk * ug, axis=-1) < 0, -1.0, 1.0)
+    return {"u_norm": un * sgn[:, None], "norm": np.concatenate([c, (s * model.f0)[:, None]], -1)}
 
 
 def _user_vector(model, kmat: np.ndarray, un: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -398,122 +445,6 @@ def _pad_if_ragged(data, weights, cov, d: int):
     if cov is not None and np.ndim(cov) > 2:
         raise ShapeError("with point sets of different sizes, cov must be one (d, d) matrix")
     return pad_ragged(sets, weights, d)
-
-
-def _fast_eligible(model, spec, covf, u0a, normalize_data, options, n_problems) -> bool:
-    """Whether the moment-based conic kernels (:mod:`.methods._conic_fast`) apply."""
-    if not isinstance(model, ConicModel) or spec.name not in _conic_fast.FAST_METHODS:
-        return False
-    least = FAST_MIN_PROBLEMS if spec.name == "fns" else max(1, FAST_MIN_PROBLEMS // FAST_ALGEBRAIC_DIV)
-    if n_problems < least:  # per-call overhead: the generic path is quicker
-        return False
-    if covf is not None or u0a is not None or normalize_data is False:
-        return False
-    if spec.name == "fns":
-        return options.get("init", "taubin") in ("taubin", "hyper_ls")
-    return not options
-
-
-#: problems per block of the conic kernels (bounds the memory of the batch-wide 6 x 6
-#: algebra: some ten (6, 6, block) temporaries)
-FAST_BLOCK = 32768
-
-
-def _run_fast(model, spec, xf, wf, finite, good, tol, max_iter, options,
-              u, status, n_iter, cost, resid, cov_parts, unit_weights=False) -> np.ndarray:
-    """Fit the problems ``good`` with the moment-based kernels (in blocks of
-    :data:`FAST_BLOCK` problems), writing into the output arrays as the generic loop of
-    :func:`fit` does; returns the indices left for the generic path (problems on which
-    a fast factorization broke down)."""
-    if good.size > FAST_BLOCK:
-        rest = [
-            _run_fast(model, spec, xf, wf, finite, good[b : b + FAST_BLOCK], tol, max_iter,
-                      options, u, status, n_iter, cost, resid, cov_parts, unit_weights)
-            for b in range(0, good.size, FAST_BLOCK)
-        ]
-        return np.concatenate(rest)
-    npts = xf.shape[1]
-    if not bool(finite[good].all()):
-        # NaN padding at the end of the rows (ragged batches, geomfit.pad_ragged): fit
-        # groups of problems of similar length on their own points only
-        fin_g = finite[good]
-        length = npts - np.argmax(fin_g[:, ::-1], axis=1)
-        if length.min() < npts and good.size > FAST_GROUP:
-            order = np.argsort(length, kind="stable")
-            rest = [
-                _run_fast_group(model, spec, xf, wf, finite, good[grp], int(length[grp].max()),
-                                tol, max_iter, options, u, status, n_iter, cost, resid,
-                                cov_parts, unit_weights)
-                for grp in np.array_split(order, max(1, -(-order.size // FAST_GROUP)))
-            ]
-            return np.concatenate(rest)
-    return _run_fast_group(model, spec, xf, wf, finite, good, npts, tol, max_iter, options,
-                           u, status, n_iter, cost, resid, cov_parts, unit_weights)
-
-
-#: problems per group of similar length when a ragged batch is fitted by the kernels
-FAST_GROUP = 1024
-
-
-def _run_fast_group(model, spec, xf, wf, finite, good, npts, tol, max_iter, options,
-                    u, status, n_iter, cost, resid, cov_parts, unit_weights) -> np.ndarray:
-    """:func:`_run_fast` on the problems ``good`` and their first ``npts`` points (the
-    others are NaN padding: their residuals stay NaN)."""
-    fast = _conic_fast
-    whole = (good.size == xf.shape[0] and npts == xf.shape[1]
-             and bool(np.all(good == np.arange(good.size))))
-    xg = xf if whole else xf[good, :npts]
-    wg = wf if whole else wf[good, :npts]
-    finite = finite if whole else finite[good, :npts]
-    unit = unit_weights or bool(np.all(wg == 1.0))
-    out = fast.run(
-        spec.name, xg, None if unit else wg, tol=tol, max_iter=max_iter, options=options,
-        similarity_matrix=lambda c, r: model.similarity_matrix(c, r / model.f0),
-    )
-    ok = out["ok"]
-    if not ok.any():
-        return good
-    all_ok = bool(ok.all())
-    idx = slice(None) if all_ok else np.flatnonzero(ok)
-    gi = good[idx]
-    f0 = model.f0
-    un = out["u"][idx]
-    st = out["status"][idx].copy()
-    st[~np.isfinite(un).all(axis=-1) & (st < int(Status.TOO_FEW_POINTS))] = int(Status.NUMERICAL)
-    mom = out["M"][..., idx]
-    screen = fast.degenerate_bl(mom, un, DEGENERACY_RTOL)
-    if screen.any():
-        sub = np.flatnonzero(screen)
-        deg = _degenerate(np.moveaxis(mom[..., sub], -1, 0), un[sub])
-        st[sub[deg]] = int(Status.DEGENERATE)
-    failed = st >= int(Status.TOO_FEW_POINTS)
-    un = np.where(failed[:, None], np.nan, un)
-    rms = out["rms"][idx]
-    scale = rms / f0
-    kmat = model.similarity_matrix(out["c"][idx], scale)
-    ug, flip = _user_vector(model, kmat, un)
-    u[gi] = ug
-    status[gi] = st
-    n_iter[gi] = out["n_iter"][idx]
-    cost[gi] = np.where(failed, np.nan, out["J"][idx] * rms**2)
-    rg = out["s"][idx]
-    rg *= (out["s_scale"] * rms * flip)[:, None]
-    if failed.any():
-        rg[failed] = np.nan
-    if not bool(finite.all()):
-        rg[~finite[idx]] = np.nan
-    if whole and all_ok:
-        resid[...] = rg
-    else:
-        resid[gi, :npts] = rg
-    xs, ys, wk = out["x"][idx], out["y"][idx], wg[idx]
-
-    def get_prob(xs=xs, ys=ys, wk=wk):
-        xn = np.stack([xs * f0, ys * f0], axis=-1)
-        return build_problem(model, xn, wk, None)
-
-    cov_parts.append((get_prob, un, kmat, scale, gi, failed))
-    return good[~ok]
 
 
 #: points per chunk of the batch in :func:`fit` (and the smallest chunk, in problems)
@@ -653,6 +584,8 @@ def fit_conic(
     max_iter: int = 100,
     errors: str = "raise",
     ellipse: bool = False,
+    backend: str = "auto",
+    n_threads: int | None = None,
     **options,
 ) -> ConicFit:
     """Fit conics to points.
@@ -666,7 +599,7 @@ def fit_conic(
         ``ls``, ``taubin``, ``hyper_ls``, ``fns``, ... (see :data:`geomfit.METHODS`).
     f0 : float, default 600
         Scale constant of the embedding (MATH.md sec. 2).
-    weights, cov, tol, max_iter, errors, **options
+    weights, cov, tol, max_iter, errors, backend, n_threads, **options
         As in :func:`geomfit.fit`.
     ellipse : bool, default False
         Insist on an ellipse: where the fitted conic is not one, refit with the
@@ -695,19 +628,25 @@ def fit_conic(
     if ellipse:
         return fit_ellipse(
             points, method, f0=f0, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
-            errors=errors, **options,
+            errors=errors, backend=backend, n_threads=n_threads, **options,
         )
     return fit(
-        ConicModel(f0=f0),
-        points,
-        method,
-        weights=weights,
-        cov=cov,
-        tol=tol,
-        max_iter=max_iter,
-        errors=errors,
-        **options,
+        _conic_model(f0), points, method, weights=weights, cov=cov, tol=tol,
+        max_iter=max_iter, errors=errors, backend=backend, n_threads=n_threads, **options,
     )
+
+
+_MODELS: dict = {}
+
+
+def _conic_model(f0) -> ConicModel:
+    """``ConicModel(f0)``, cached for the common scale constants (per-call overhead)."""
+    m = _MODELS.get(f0) if type(f0) is float else None
+    if m is None:
+        m = ConicModel(f0=f0)
+        if type(f0) is float and len(_MODELS) < 16:
+            _MODELS[f0] = m
+    return m
 
 
 #: methods that only return ellipses (no fallback needed)
@@ -727,6 +666,8 @@ def fit_ellipse(
     max_iter: int = 100,
     errors: str = "raise",
     fallback: str | None = "guaranteed_ellipse",
+    backend: str = "auto",
+    n_threads: int | None = None,
     **options,
 ) -> ConicFit:
     """Fit ellipses to points: a conic fit that is never a silent hyperbola.
@@ -752,7 +693,7 @@ def fit_ellipse(
         Fitzgibbon-Pilu-Fisher.  ``None``: no refit; such problems get the status
         ``NOT_ELLIPSE`` (outputs NaN, handled by ``errors``).  The fallback runs with
         ``max_iter = max(max_iter, 500)``.
-    f0, weights, cov, tol, max_iter, errors, **options
+    f0, weights, cov, tol, max_iter, errors, backend, n_threads, **options
         As in :func:`fit_conic` (``options`` go to ``method`` only).
 
     Returns
@@ -774,66 +715,86 @@ def fit_ellipse(
     """
     from dataclasses import replace
 
-    from .models.conic import ConicType, conic_type
+    from .models.conic import ConicType
 
     if fallback is not None and fallback not in ELLIPSE_METHODS:
         raise InvalidParameterError(
             f"fallback must be one of {ELLIPSE_METHODS} or None, got {fallback!r}"
         )
     check_errors_mode(errors)
-    model = ConicModel(f0=f0)
+    model = _conic_model(f0)
     points, weights = _pad_if_ragged(points, weights, cov, 2)
     res = fit(
         model, points, method, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
-        errors="nan", **options,
+        errors="nan", backend=backend, n_threads=n_threads, **options,
     )
     bshape = res.status.shape
-    kind = conic_type(np.where(np.isfinite(res.u), res.u, 0.0))
-    need = np.asarray(res.ok & (kind != int(ConicType.ELLIPSE)))
+    # (the type judged in the fit's normalized coordinates: ConicFit.ellipse)
+    kind = res.ellipse.conic_type
+    ok = res.ok
+    need = np.asarray(ok & (kind != int(ConicType.ELLIPSE)))
     extra = dict(res._extra)
     extra.update(
         ellipse_fallback=need.copy(),
         fallback_method=fallback,
-        unrestricted_u=res.u.copy(),
-        unrestricted_type=np.where(res.ok, kind, int(ConicType.INVALID)),
+        unrestricted_u=res.u,
+        unrestricted_type=np.where(ok, kind, int(ConicType.INVALID)),
     )
+    if not need.any():  # the common case: nothing to replace, the covariance stays lazy
+        out = replace(res, _extra=extra)
+        if "ellipse" in res.__dict__:
+            out.__dict__["ellipse"] = res.ellipse
+        _handle_errors(out, errors)
+        return out
     u, status = res.u.copy(), res.status.copy()
     n_iter, cost = res.n_iter.copy(), res.cost.copy()
     resid, sigma = res.residuals.copy(), res.sigma.copy()
     ncov = res.normalized_cov.copy()
-    if np.any(need):
-        if fallback is None:
-            status[need] = int(Status.NOT_ELLIPSE)
-            u[need] = np.nan
-            cost[need] = np.nan
-            resid[need] = np.nan
-            sigma[need] = np.nan
-            ncov[need] = np.nan
-        else:
-            x = as_points(points, 2)
-            npts = x.shape[-2]
-            xb = np.broadcast_to(x, bshape + (npts, 2))[need]
-            wb = None if weights is None else np.broadcast_to(as_weights(weights, x.shape[:-1]), bshape + (npts,))[need]
-            cb = None
-            if cov is not None:
-                cb = np.broadcast_to(as_point_cov(cov, x.shape[:-1], 2), bshape + (npts, 2, 2))[need]
-            fb = fit(
-                model, xb, fallback, weights=wb, cov=cb, tol=tol,
-                max_iter=max(max_iter, FALLBACK_MAX_ITER), errors="nan",
-            )
-            u[need] = fb.u
-            status[need] = fb.status
-            n_iter[need] = n_iter[need] + fb.n_iter
-            cost[need] = fb.cost
-            resid[need] = fb.residuals
-            sigma[need] = fb.sigma
-            ncov[need] = fb.normalized_cov
-        for key, val in res._extra.items():  # per-problem outputs of `method` are stale there
-            if isinstance(val, np.ndarray) and val.shape[: len(bshape)] == bshape and val.ndim:
-                if np.issubdtype(val.dtype, np.floating):
-                    val = val.copy()
-                    val[need] = np.nan
-                    extra[key] = val
+    for key in ("u_norm", "norm"):
+        if key in extra:
+            extra[key] = np.array(extra[key], dtype=float, copy=True)
+    if fallback is None:
+        status[need] = int(Status.NOT_ELLIPSE)
+        u[need] = np.nan
+        cost[need] = np.nan
+        resid[need] = np.nan
+        sigma[need] = np.nan
+        ncov[need] = np.nan
+        if "u_norm" in extra:
+            extra["u_norm"][need] = np.nan
+    else:
+        x = as_points(points, 2)
+        npts = x.shape[-2]
+        xb = np.broadcast_to(x, bshape + (npts, 2))[need]
+        wb = None if weights is None else np.broadcast_to(as_weights(weights, x.shape[:-1]), bshape + (npts,))[need]
+        cb = None
+        if cov is not None:
+            cb = np.broadcast_to(as_point_cov(cov, x.shape[:-1], 2), bshape + (npts, 2, 2))[need]
+        fb = fit(
+            model, xb, fallback, weights=wb, cov=cb, tol=tol,
+            max_iter=max(max_iter, FALLBACK_MAX_ITER), errors="nan", backend=backend,
+            n_threads=n_threads,
+        )
+        u[need] = fb.u
+        status[need] = fb.status
+        n_iter[need] = n_iter[need] + fb.n_iter
+        cost[need] = fb.cost
+        resid[need] = fb.residuals
+        sigma[need] = fb.sigma
+        ncov[need] = fb.normalized_cov
+        for key in ("u_norm", "norm"):
+            if key in extra and key in fb._extra:
+                extra[key][need] = fb._extra[key]
+            elif key in extra:
+                extra.pop(key)
+    for key, val in res._extra.items():  # per-problem outputs of `method` are stale there
+        if key in ("u_norm", "norm", "unrepresentable"):
+            continue
+        if isinstance(val, np.ndarray) and val.shape[: len(bshape)] == bshape and val.ndim:
+            if np.issubdtype(val.dtype, np.floating):
+                val = val.copy()
+                val[need] = np.nan
+                extra[key] = val
     out = replace(
         res, u=u, status=status, n_iter=n_iter, cost=cost, residuals=resid, sigma=sigma,
         _cov_fn=lambda: ncov, _extra=extra,

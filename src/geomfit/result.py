@@ -55,6 +55,14 @@ class FitResult:
     _cov_fn: Any = field(default=None, repr=False)
     _extra: dict = field(default_factory=dict, repr=False)
 
+    @classmethod
+    def _fast(cls, **fields):
+        """Construct without the dataclass ``__init__`` (the native fast lane: the
+        per-call overhead of a single fit matters); every field must be given."""
+        obj = object.__new__(cls)
+        obj.__dict__.update(fields)
+        return obj
+
     # --- status helpers ---------------------------------------------------------------
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -89,7 +97,18 @@ class FitResult:
                 parts.append(s.describe())
             else:
                 parts.append(f"{s.describe()} at batch index {_fmt_indices(idx)}")
-        return f"{self.method}: " + "; ".join(parts)
+        msg = f"{self.method}: " + "; ".join(parts)
+        unrep = self._extra.get("unrepresentable")
+        if unrep is not None and np.any(unrep):
+            where = "" if self.status.ndim == 0 else " at batch index " + _fmt_indices(
+                [tuple(int(i) for i in ix) for ix in np.argwhere(np.atleast_1d(unrep))]
+            )
+            msg += (
+                f" (the fitted {self.model.name}{where} cannot be represented in the data's "
+                "coordinates to working precision: the data lie too far from the origin "
+                "for their spread, or at an extreme scale; shift or rescale the points)"
+            )
+        return msg
 
     def raise_for_status(self) -> FitResult:
         """Raise :class:`DegenerateInputError` if any problem failed; return self."""
@@ -242,11 +261,25 @@ class ConicFit(FitResult):
 
     @cached_property
     def ellipse(self) -> Ellipse:
-        """Centre, semi-axes, angle and type of the fitted conics."""
+        """Centre, semi-axes, angle and type of the fitted conics.
+
+        Computed from the fit in the normalized coordinates it was made in (centroid at
+        the origin, RMS radius 1) and the similarity transform, not from the conic in the
+        user's coordinates, whose matrix is ill-conditioned far from the origin (a
+        150 x 80 ellipse at an offset of 1e7 px, a 100 x 1 px one at (2200, 2200))."""
         from .models.conic import conic_to_ellipse
 
-        c, s, a, k = conic_to_ellipse(self.u, self.model.f0)
-        return Ellipse(center=c, semi_axes=s, angle=a, conic_type=k)
+        un = self._extra.get("u_norm")
+        nm = self._extra.get("norm")
+        if un is None or nm is None:
+            c, s, a, k = conic_to_ellipse(self.u, self.model.f0)
+            return Ellipse(center=c, semi_axes=s, angle=a, conic_type=k)
+        c, s, a, k = conic_to_ellipse(un, 1.0)
+        r = nm[..., 2:3]
+        with np.errstate(invalid="ignore", over="ignore"):
+            center = nm[..., :2] + r * c
+            semi = s * r
+        return Ellipse(center=center, semi_axes=semi, angle=a, conic_type=k)
 
     # --- ellipse requests (fit_ellipse / ellipse=True) ----------------------------------
     @property

@@ -102,6 +102,10 @@ class ModelBase:
     def __post_init__(self) -> None:
         from ..errors import InvalidParameterError
 
+        import numbers
+
+        if isinstance(self.f0, bool) or not isinstance(self.f0, numbers.Real):
+            raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")
         if not (np.isfinite(self.f0) and self.f0 > 0):
             raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")
 

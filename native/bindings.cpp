@@ -1,0 +1,130 @@
+// geomfit._core: arrays in, arrays out.  Validation, errors and result objects stay in
+// Python (src/geomfit/_native.py); this layer only checks what it must to stay memory-safe
+// (shapes and offsets), releases the GIL and runs the batch driver.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+
+#include "geomfit/batch.hpp"
+#include "geomfit/conic_fit.hpp"
+
+namespace nb = nanobind;
+using namespace geomfit;
+
+using CArr = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
+using IArr = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+template <class T> struct Owned {
+  T* data;
+  nb::capsule owner;
+  explicit Owned(std::size_t count)
+      : data(new T[count > 0 ? count : 1]),
+        owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); }) {}
+};
+
+template <class T>
+static nb::ndarray<nb::numpy, T> to_numpy(Owned<T>& o, std::initializer_list<std::size_t> shape) {
+  return nb::ndarray<nb::numpy, T>(o.data, shape, o.owner);
+}
+
+static void check_offsets(const IArr& offsets, std::int64_t total) {
+  const std::int64_t* off = offsets.data();
+  const std::size_t n = offsets.shape(0);
+  if (n < 1) throw std::invalid_argument("offsets must hold at least one entry");
+  if (off[0] != 0 || off[n - 1] != total)
+    throw std::invalid_argument("offsets must start at 0 and end at the number of points");
+  for (std::size_t i = 1; i < n; ++i)
+    if (off[i] < off[i - 1] || off[i] - off[i - 1] > 2147483647)
+      throw std::invalid_argument("offsets must be non-decreasing");
+}
+
+static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,
+                           std::optional<CArr> u0, int method, double f0, double tol, int max_iter,
+                           int init, bool stabilized, bool safeguard, int inner, int starts,
+                           bool want_xhat, int n_threads) {
+  if (x.ndim() != 2 || x.shape(1) != 2) throw std::invalid_argument("x must be (T, 2)");
+  const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
+  check_offsets(offsets, T);
+  const std::int64_t P = static_cast<std::int64_t>(offsets.shape(0)) - 1;
+  if (w && (w->ndim() != 1 || static_cast<std::int64_t>(w->shape(0)) != T))
+    throw std::invalid_argument("w must be (T,)");
+  if (cov && (cov->ndim() != 3 || static_cast<std::int64_t>(cov->shape(0)) != T ||
+              cov->shape(1) != 2 || cov->shape(2) != 2))
+    throw std::invalid_argument("cov must be (T, 2, 2)");
+  if (u0 && (u0->ndim() != 2 || static_cast<std::int64_t>(u0->shape(0)) != P || u0->shape(1) != 6))
+    throw std::invalid_argument("u0 must be (P, 6)");
+  if (method < 0 || method >= M_COUNT) throw std::invalid_argument("unknown method id");
+  if (!(f0 > 0) || !std::isfinite(f0)) throw std::invalid_argument("f0 must be positive");
+  const std::size_t p = static_cast<std::size_t>(P), t = static_cast<std::size_t>(T);
+  Owned<double> u(6 * p), un(6 * p), nrm(3 * p), cost(p), sigma(p), resid(t), wfac(p),
+      xhat(want_xhat ? 2 * t : 0);
+  Owned<std::int64_t> status(p), n_iter(p);
+  Owned<std::int32_t> flags(p);
+  ConicInput in{x.data(), offsets.data(), w ? w->data() : nullptr, cov ? cov->data() : nullptr,
+                u0 ? u0->data() : nullptr, f0};
+  ConicOutput out{u.data, un.data, nrm.data, status.data, n_iter.data, cost.data, sigma.data,
+                  resid.data, flags.data, wfac.data, want_xhat ? xhat.data : nullptr};
+  Options opt;
+  opt.tol = tol;
+  opt.max_iter = max_iter;
+  opt.init = static_cast<Init>(init);
+  opt.stabilized = stabilized;
+  opt.safeguard = safeguard;
+  opt.inner = inner;
+  opt.starts = starts;
+  {
+    nb::gil_scoped_release release;
+    const int threads = resolve_threads(n_threads, P, T);
+    parallel_for(P, threads, [&](std::int64_t i, Workspace& ws) {
+      fit_one_conic(i, in, out, method, opt, ws);
+    });
+  }
+  return nb::make_tuple(to_numpy(u, {p, 6}), to_numpy(un, {p, 6}), to_numpy(nrm, {p, 3}),
+                        to_numpy(status, {p}), to_numpy(n_iter, {p}), to_numpy(cost, {p}),
+                        to_numpy(sigma, {p}), to_numpy(resid, {t}), to_numpy(flags, {p}),
+                        to_numpy(wfac, {p}),
+                        want_xhat ? nb::cast(to_numpy(xhat, {t, 2})) : nb::none());
+}
+
+static nb::ndarray<nb::numpy, double> conic_cov(CArr x, IArr offsets, std::optional<CArr> w,
+                                                std::optional<CArr> cov, CArr un, CArr nrm,
+                                                nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> status,
+                                                CArr wfac, double f0, int n_threads) {
+  if (x.ndim() != 2 || x.shape(1) != 2) throw std::invalid_argument("x must be (T, 2)");
+  const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
+  check_offsets(offsets, T);
+  const std::int64_t P = static_cast<std::int64_t>(offsets.shape(0)) - 1;
+  const std::size_t p = static_cast<std::size_t>(P);
+  if (un.size() != 6 * p || nrm.size() != 3 * p || status.size() != p || wfac.size() != p)
+    throw std::invalid_argument("un, norm, status, wfac must describe P problems");
+  if (w && static_cast<std::int64_t>(w->size()) != T) throw std::invalid_argument("w must be (T,)");
+  if (cov && static_cast<std::int64_t>(cov->size()) != 4 * T) throw std::invalid_argument("cov must be (T, 2, 2)");
+  Owned<double> out(36 * p);
+  ConicInput in{x.data(), offsets.data(), w ? w->data() : nullptr, cov ? cov->data() : nullptr,
+                nullptr, f0};
+  {
+    nb::gil_scoped_release release;
+    const int threads = resolve_threads(n_threads, P, T);
+    parallel_for(P, threads, [&](std::int64_t i, Workspace& ws) {
+      conic_cov_one(i, in, un.data(), nrm.data(), status.data(), wfac.data(), out.data, ws);
+    });
+  }
+  return to_numpy(out, {p, 6, 6});
+}
+
+NB_MODULE(_core, m) {
+  m.doc() = "geomfit's compiled kernels (see docs/architecture.md)";
+  m.def("fit_conic", &fit_conic, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
+        nb::arg("cov").none(), nb::arg("u0").none(), nb::arg("method"), nb::arg("f0"),
+        nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),
+        nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
+        nb::arg("n_threads"));
+  m.def("conic_cov", &conic_cov, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
+        nb::arg("cov").none(), nb::arg("un"), nb::arg("norm"), nb::arg("status"),
+        nb::arg("wfac"), nb::arg("f0"), nb::arg("n_threads"));
+  m.attr("n_methods") = static_cast<int>(M_COUNT);
+}

@@ -1,0 +1,309 @@
+// The whole fit of one conic problem, as geomfit.fit does it on the NumPy path
+// (src/geomfit/fit.py): input checks -> weights rescaled by a power of two where needed ->
+// similarity normalization (centroid, RMS radius 1, f0 = 1) -> the method -> the
+// degeneracy test -> u in the user's coordinates, Sampson residuals, J, sigma -> a
+// self-check that the returned u reproduces the residuals in the user's coordinates.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+#include "methods/registry.hpp"
+#include "model_conic.hpp"
+
+namespace geomfit {
+
+//: relative size of M's second-smallest eigenvalue below which the data are degenerate
+constexpr double kDegeneracyRtol = 1e-11;
+//: the returned u must reproduce the Sampson residuals in the user's coordinates to
+//: kSelfCheckRtol * (RMS radius of the data + |residual|) (the median over the points: a
+//: point at a singular point of the conic, where the distance is 0/0, does not count),
+//: else NUMERICAL with the flag F_UNREPRESENTABLE
+constexpr double kSelfCheckRtol = 1e-6;
+//: weights with the largest value outside [2^-64, 2^64] are rescaled by a power of two
+constexpr int kWeightExp = 64;
+
+enum ResultFlags : int { F_UNREPRESENTABLE = 1, F_WEIGHTS_RESCALED = 2 };
+
+struct ConicInput {
+  const double* x;        // T * 2
+  const std::int64_t* offsets;  // P + 1
+  const double* w;        // T or nullptr
+  const double* cov;      // T * 4 or nullptr
+  const double* u0;       // P * 6 (user coordinates) or nullptr
+  double f0;
+};
+
+struct ConicOutput {
+  double* u;       // P * 6, user coordinates, canonical sign
+  double* un;      // P * 6, normalized coordinates (f0 = 1)
+  double* norm;    // P * 3: centroid (cx, cy) and RMS radius
+  std::int64_t* status;  // (int64: the dtype of the NumPy path's status)
+  std::int64_t* n_iter;
+  double* cost;    // J in pixels^2 (in the user's weight units)
+  double* sigma;
+  double* resid;   // T signed Sampson distances, pixels
+  std::int32_t* flags;
+  double* wfac;    // P: power of two the weights were divided by (1 if none)
+  double* xhat;    // T * 2 corrected points (ml) or nullptr
+};
+
+inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const ConicOutput& o,
+                        int status) {
+  for (int k = 0; k < 6; ++k) { o.u[i * 6 + k] = kNaN; o.un[i * 6 + k] = kNaN; }
+  o.status[i] = status;
+  o.cost[i] = kNaN;
+  o.sigma[i] = kNaN;
+  for (std::int64_t a = a0; a < a1; ++a) o.resid[a] = kNaN;
+  if (o.xhat) for (std::int64_t a = a0; a < a1; ++a) { o.xhat[2 * a] = kNaN; o.xhat[2 * a + 1] = kNaN; }
+}
+
+// similarity normalization: weighted centroid and RMS radius (computed on d / max|d| so
+// that squaring neither overflows nor underflows); models/conic.py similarity_normalize
+inline void conic_normalization(const double* x, const double* w, int N, double& cx, double& cy,
+                                double& rms) {
+  double ws = 0.0, sx = 0.0, sy = 0.0;
+  for (int a = 0; a < N; ++a) { ws += w[a]; sx += w[a] * x[2 * a]; sy += w[a] * x[2 * a + 1]; }
+  const double wss = ws > 0 ? ws : 1.0;
+  cx = sx / wss; cy = sy / wss;
+  double dmax = 0.0;
+  for (int a = 0; a < N; ++a)
+    if (w[a] > 0) dmax = std::max(dmax, std::max(std::fabs(x[2 * a] - cx), std::fabs(x[2 * a + 1] - cy)));
+  const double dm = dmax > 0 ? dmax : 1.0;
+  double r2 = 0.0;
+  for (int a = 0; a < N; ++a) {
+    const double dx = (x[2 * a] - cx) / dm, dy = (x[2 * a + 1] - cy) / dm;
+    r2 += w[a] * (dx * dx + dy * dy);
+  }
+  rms = dmax * std::sqrt(r2 / wss);
+}
+
+inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutput& o, int method,
+                          const Options& opt_in, Workspace& ws) {
+  const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
+  const int N = static_cast<int>(a1 - a0);
+  const double* x = in.x + 2 * a0;
+  const double* w = in.w ? in.w + a0 : nullptr;
+  const double* cov = in.cov ? in.cov + 4 * a0 : nullptr;
+  o.n_iter[i] = 0;
+  o.flags[i] = 0;
+  o.wfac[i] = 1.0;
+  o.norm[3 * i] = kNaN; o.norm[3 * i + 1] = kNaN; o.norm[3 * i + 2] = kNaN;
+  // --- checks: non-finite used points / weights / covariances, too few points
+  int used = 0;
+  bool nonfin = false;
+  for (int a = 0; a < N; ++a) {
+    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
+    const double wa = w ? w[a] : 1.0;
+    if (!std::isfinite(wa)) nonfin = true;
+    const bool use = wa > 0;
+    if (use) ++used;
+    if (use && !fin) nonfin = true;
+    if (use && cov) for (int k = 0; k < 4; ++k) if (!std::isfinite(cov[4 * a + k])) nonfin = true;
+  }
+  if (nonfin) return fill_failed(i, a0, a1, o, NON_FINITE);
+  if (used < Conic::min_points) return fill_failed(i, a0, a1, o, TOO_FEW_POINTS);
+  ws.reserve<Conic>(N);
+  double* xw = ws.x.data();
+  double* ww = ws.w.data();
+  double wmax = 0.0;
+  for (int a = 0; a < N; ++a) {
+    ww[a] = w ? (std::isfinite(w[a]) ? w[a] : 0.0) : 1.0;
+    wmax = std::max(wmax, ww[a]);
+    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
+    xw[2 * a] = fin ? x[2 * a] : 0.0;
+    xw[2 * a + 1] = fin ? x[2 * a + 1] : 0.0;
+  }
+  double wfac = 1.0;
+  if (wmax > 0) {
+    int e = 0;
+    std::frexp(wmax, &e);
+    e -= 1;  // wmax = m 2^e, m in [1, 2)
+    if (std::abs(e) > kWeightExp) {
+      wfac = std::ldexp(1.0, e);
+      for (int a = 0; a < N; ++a) ww[a] = std::ldexp(ww[a], -e);
+      o.flags[i] |= F_WEIGHTS_RESCALED;
+    }
+  }
+  o.wfac[i] = wfac;
+  // covariances of unused points may hold anything: identity there
+  std::vector<double>& cw = ws.c;
+  const double* covw = nullptr;
+  if (cov) {
+    for (int a = 0; a < N; ++a)
+      for (int k = 0; k < 4; ++k)
+        cw[4 * a + k] = ww[a] > 0 ? cov[4 * a + k] : (k == 0 || k == 3 ? 1.0 : 0.0);
+    covw = cw.data();
+  }
+  // --- normalization: x' = (x - c) / rms, f0 = 1
+  double cx, cy, rms;
+  conic_normalization(xw, ww, N, cx, cy, rms);
+  const double r_eff = rms > 0 ? rms : in.f0;
+  for (int a = 0; a < N; ++a) { xw[2 * a] = (xw[2 * a] - cx) / r_eff; xw[2 * a + 1] = (xw[2 * a + 1] - cy) / r_eff; }
+  o.norm[3 * i] = cx; o.norm[3 * i + 1] = cy; o.norm[3 * i + 2] = r_eff;
+  Problem<Conic> p;
+  p.model.f0 = 1.0;
+  p.N = N; p.x = xw; p.w = ww; p.cov = covw; p.wscale = wfac;
+  p.prepare(ws);
+  Mat<6> metric;
+  if (metric_aware(method)) {
+    const Mat<6> k = conic_similarity_matrix(cx, cy, r_eff, in.f0);
+    metric = matmul<6>(transpose<6>(k), k);
+    p.metric = &metric;
+  }
+  Options opt = opt_in;
+  Vec<6> u0n;
+  if (in.u0) {  // the start value in normalized coordinates: u' ∝ K^{-1} u0
+    const Mat<6> k = conic_similarity_matrix(cx, cy, r_eff, in.f0);
+    for (int q = 0; q < 6; ++q) u0n[q] = in.u0[6 * i + q];
+    if (!solve<6>(k, u0n)) u0n.fill(kNaN);
+    normalize<6>(u0n);
+    opt.u0 = u0n.data();
+    opt.init = Init::Given;
+  }
+  // --- the method
+  Output<6> res = run_method<Conic>(method, p, opt);
+  o.n_iter[i] = res.n_iter;
+  int st = res.status;
+  if (!all_finite<6>(res.u) && st < TOO_FEW_POINTS) st = NUMERICAL;
+  // --- degeneracy: the data must fix u up to scale (second-smallest eigenvalue of M)
+  {  // (whatever the method's status, as on the NumPy path; eigenvalues of M / tr M
+     // have the same ratio as those of M)
+    Vec<6> wm; Mat<6> vm;
+    if (p.eig_moment(wm, vm)) {
+      double lmax = 0.0;
+      for (int k = 0; k < 6; ++k) lmax = std::max(lmax, std::fabs(wm[k]));
+      if (wm[1] <= kDegeneracyRtol * lmax) st = DEGENERATE;
+    }
+  }
+  if (st >= TOO_FEW_POINTS) {
+    const std::int64_t it = o.n_iter[i];
+    fill_failed(i, a0, a1, o, st);
+    o.n_iter[i] = it;
+    return;
+  }
+  // --- outputs in the user's coordinates
+  double* s = ws.s.data();
+  const double jn = p.sampson(res.u, s);
+  Vec<6> uraw = conic_to_user(res.u, cx, cy, r_eff, in.f0);
+  normalize<6>(uraw);
+  Vec<6> uu = uraw;
+  Conic::canonical_sign(uu);
+  const double flip = dot<6>(uu, uraw) < 0 ? -1.0 : 1.0;
+  Vec<6> un = res.u;
+  if (flip < 0) for (auto& v : un) v = -v;  // u' with the same orientation as u
+  for (int k = 0; k < 6; ++k) { o.u[6 * i + k] = uu[k]; o.un[6 * i + k] = un[k]; }
+  double wsum = 0.0;
+  for (int a = 0; a < N; ++a) wsum += ww[a];
+  const double cost = jn * r_eff * r_eff;
+  o.cost[i] = cost * wfac;
+  const double dof_n = wsum - Conic::dof / wfac;
+  o.sigma[i] = dof_n > 0 ? std::sqrt(std::max(cost, 0.0) / dof_n) : kNaN;
+  // residuals (NaN at non-finite points) and the self-check in user coordinates
+  Conic user;
+  user.f0 = in.f0;
+  bool rep = all_finite<6>(uu);
+  double* rel = ws.tmp.data();
+  int nrel = 0;
+  for (int a = 0; a < N; ++a) {
+    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
+    const double ra = fin ? s[a] * r_eff * flip : kNaN;
+    o.resid[a0 + a] = ra;
+    if (!fin || !(ww[a] > 0) || !rep) continue;
+    double xi[6], tu[2];
+    user.embed(x + 2 * a, xi);
+    user.jac_rows_dot(x + 2 * a, uu, tu);
+    double q;
+    if (covw) {
+      const double* c = covw + 4 * a;
+      q = tu[0] * (c[0] * tu[0] + c[1] * tu[1]) + tu[1] * (c[2] * tu[0] + c[3] * tu[1]);
+    } else {
+      q = tu[0] * tu[0] + tu[1] * tu[1];
+    }
+    const double r_user = dot<6>(xi, uu) / std::sqrt(q);
+    const double e = std::fabs(r_user - ra) / (r_eff + std::fabs(ra));
+    rel[nrel++] = std::isnan(e) ? kInf : e;
+  }
+  if (rep && nrel > 0) {
+    std::nth_element(rel, rel + nrel / 2, rel + nrel);
+    if (!(rel[nrel / 2] <= kSelfCheckRtol)) rep = false;
+  }
+  if (!rep) {
+    const std::int64_t it = o.n_iter[i];
+    const std::int32_t fl = o.flags[i];
+    fill_failed(i, a0, a1, o, NUMERICAL);
+    o.n_iter[i] = it;
+    o.flags[i] = fl | F_UNREPRESENTABLE;
+    return;
+  }
+  if (o.xhat) {
+    for (int a = 0; a < N; ++a) {
+      if (res.has_xhat) {
+        o.xhat[2 * (a0 + a)] = ws.xh[2 * a] * r_eff + cx;
+        o.xhat[2 * (a0 + a) + 1] = ws.xh[2 * a + 1] * r_eff + cy;
+      } else {
+        o.xhat[2 * (a0 + a)] = kNaN; o.xhat[2 * (a0 + a) + 1] = kNaN;
+      }
+    }
+  }
+  o.status[i] = st;
+}
+
+// The normalized covariance (sum_a w W_a (P xi_a)(P xi_a)^T)^-_{dof} of u' at the
+// estimate, mapped to the user's u = N[K u'] (fit._normalized_cov and cov_fn).
+inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* un_all,
+                          const double* norm_all, const std::int64_t* status, const double* wfac_all,
+                          double* out, Workspace& ws) {
+  double* co = out + 36 * i;
+  for (int k = 0; k < 36; ++k) co[k] = kNaN;
+  if (status[i] >= TOO_FEW_POINTS) return;
+  const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
+  const int N = static_cast<int>(a1 - a0);
+  const double* x = in.x + 2 * a0;
+  const double cx = norm_all[3 * i], cy = norm_all[3 * i + 1], r = norm_all[3 * i + 2];
+  const double wfac = wfac_all[i];
+  ws.reserve<Conic>(N);
+  double* xw = ws.x.data();
+  double* ww = ws.w.data();
+  for (int a = 0; a < N; ++a) {
+    double wa = in.w ? in.w[a0 + a] : 1.0;
+    wa = std::isfinite(wa) ? wa / wfac : 0.0;
+    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
+    ww[a] = fin ? wa : 0.0;
+    xw[2 * a] = fin ? (x[2 * a] - cx) / r : 0.0;
+    xw[2 * a + 1] = fin ? (x[2 * a + 1] - cy) / r : 0.0;
+  }
+  std::vector<double>& cw = ws.c;
+  const double* covw = nullptr;
+  if (in.cov) {
+    std::copy(in.cov + 4 * a0, in.cov + 4 * a1, cw.begin());
+    for (int a = 0; a < N; ++a)
+      if (!(ww[a] > 0)) { cw[4 * a] = 1; cw[4 * a + 1] = 0; cw[4 * a + 2] = 0; cw[4 * a + 3] = 1; }
+    covw = cw.data();
+  }
+  Problem<Conic> p;
+  p.model.f0 = 1.0;
+  p.N = N; p.x = xw; p.w = ww; p.cov = covw;
+  p.prepare(ws);
+  Vec<6> u;
+  for (int k = 0; k < 6; ++k) u[k] = un_all[6 * i + k];
+  double* q = ws.q.data();
+  p.vu(u, q);
+  for (int a = 0; a < N; ++a) q[a] = q[a] > 0 ? 1.0 / q[a] : 0.0;
+  const Mat<6> proj = tangent_projector<6>(u);
+  Mat<6> m = matmul<6>(proj, matmul<6>(p.moment(q), proj));
+  symmetrize<6>(m);
+  Mat<6> c;
+  if (!pinv_rank<6>(m, Conic::dof, c)) return;
+  const Mat<6> k = conic_similarity_matrix(cx, cy, r, in.f0);
+  Vec<6> ku = matvec<6>(k, u);
+  const double nku = norm<6>(ku);
+  for (auto& v : ku) v /= nku;
+  Mat<6> jac = matmul<6>(tangent_projector<6>(ku), k);
+  for (auto& v : jac) v /= nku;
+  Mat<6> res = matmul<6>(jac, matmul<6>(c, transpose<6>(jac)));
+  // (u' is in radius-1 coordinates: the NumPy path's scale^2 and f0^2 factors cancel to 1/rms^2)
+  for (int t = 0; t < 36; ++t) co[t] = res[t] / (r * r) / wfac;
+}
+
+}  // namespace geomfit

@@ -1,0 +1,247 @@
+// One problem as a method sees it (the C++ mirror of src/geomfit/methods/_problem.py):
+// the points in the coordinates the method works in, their weights and covariances, the
+// embedded points xi_a and the rows of T_a^T, and the sums every method is built from.
+// Generic over the model; the storage is a per-thread Workspace, so nothing allocates per
+// problem once the workspace has grown to the largest problem.
+#pragma once
+
+#include <vector>
+
+#include "linalg.hpp"
+
+namespace geomfit {
+
+struct Workspace {
+  std::vector<double> x, w, xi, t, r, q, s, tmp, tmp2;
+  std::vector<double> c;   // point covariances (N * d * d) of the problem being fitted
+  std::vector<double> xh;  // corrected points x_hat (N * d) written by methods that have them (ml)
+  template <class Model> void reserve(int npts) {
+    const std::size_t N = static_cast<std::size_t>(npts);
+    if (x.size() < N * Model::d) x.resize(N * Model::d);
+    if (w.size() < N) w.resize(N);
+    if (xi.size() < N * Model::n) xi.resize(N * Model::n);
+    if (t.size() < N * Model::d * Model::n) t.resize(N * Model::d * Model::n);
+    for (auto* v : {&r, &q, &s}) if (v->size() < N) v->resize(N);
+    if (tmp.size() < N * Model::n) tmp.resize(N * Model::n);
+    if (tmp2.size() < N * Model::n) tmp2.resize(N * Model::n);
+    if (c.size() < N * Model::d * Model::d) c.resize(N * Model::d * Model::d);
+    if (xh.size() < N * Model::d) xh.resize(N * Model::d);
+  }
+};
+
+template <class Model> struct Problem {
+  static constexpr int n = Model::n;
+  static constexpr int d = Model::d;
+  Model model;
+  int N = 0;
+  const double* x = nullptr;    // N * d points (method coordinates)
+  const double* w = nullptr;    // N weights (finite, >= 0; 0 = unused)
+  const double* cov = nullptr;  // N * d * d point covariances V0[x_a], or nullptr = identity
+  const double* xi = nullptr;   // N * n embedded points
+  const double* t = nullptr;    // N * d * n rows of T_a^T
+  double wscale = 1.0;          // w_user = wscale * w (weights rescaled by a power of two)
+  const Mat<n>* metric = nullptr;  // K^T K for metric-aware methods (u ∝ K u'), else null
+  Workspace* ws = nullptr;
+  // cache of the unweighted moment M = sum w xi xi^T and its eigen-decomposition
+  mutable bool has_m = false, has_eig = false, eig_ok = false;
+  mutable Mat<n> m_cache;
+  mutable Vec<n> eig_w;
+  mutable Mat<n> eig_v;
+
+  // M = sum_a w_a xi_a xi_a^T (cached)
+  const Mat<n>& moment0() const {
+    if (!has_m) { m_cache = moment(); has_m = true; }
+    return m_cache;
+  }
+  // eigen-decomposition of moment0() (cached); false where it failed
+  bool eig_moment(Vec<n>& w_out, Mat<n>& v_out) const {
+    if (!has_eig) {
+      eig_ok = eigh<n>(moment0(), eig_w, eig_v) || all_finite<n>(eig_w);
+      has_eig = true;
+    }
+    w_out = eig_w; v_out = eig_v;
+    return eig_ok;
+  }
+
+  // fill xi and T rows from x (call once after x, N, model are set)
+  void prepare(Workspace& work) {
+    ws = &work;
+    has_m = has_eig = false;
+    double* xiw = work.xi.data();
+    double* tw = work.t.data();
+    for (int a = 0; a < N; ++a) {
+      model.embed(x + a * d, xiw + a * n);
+      model.jac_rows(x + a * d, tw + a * d * n);
+    }
+    xi = xiw;
+    t = tw;
+  }
+
+  double wsum() const {
+    double s = 0.0;
+    for (int a = 0; a < N; ++a) s += w[a];
+    return s;
+  }
+
+  // sum_a c_a w_a xi_a xi_a^T (c == nullptr: c = 1)
+  Mat<n> moment(const double* c = nullptr) const {
+    Mat<n> m = zeros<n>();
+    for (int a = 0; a < N; ++a) {
+      const double wa = c ? w[a] * c[a] : w[a];
+      if (wa == 0.0) continue;
+      const double* z = xi + a * n;
+      for (int i = 0; i < n; ++i) {
+        const double zi = wa * z[i];
+        for (int j = i; j < n; ++j) m[i * n + j] += zi * z[j];
+      }
+    }
+    mirror_upper<n>(m);
+    return m;
+  }
+
+  // V0[xi_a] of one point (n x n)
+  Mat<n> v0(int a) const {
+    Mat<n> v = zeros<n>();
+    const double* ta = t + a * d * n;
+    for (int j = 0; j < d; ++j)
+      for (int k = 0; k < d; ++k) {
+        const double cjk = cov ? cov[a * d * d + j * d + k] : (j == k ? 1.0 : 0.0);
+        if (cjk == 0.0) continue;
+        for (int p = 0; p < n; ++p) {
+          const double tp = cjk * ta[j * n + p];
+          for (int q2 = 0; q2 < n; ++q2) v[p * n + q2] += tp * ta[k * n + q2];
+        }
+      }
+    return v;
+  }
+
+  // sum_a c_a w_a V0[xi_a] (c == nullptr: c = 1)
+  Mat<n> vsum(const double* c = nullptr) const {
+    if (!cov) {  // structured form: sum_k (sum_a c_a w_a phi_ak) B_k
+      double s[Model::K] = {};
+      double ph[Model::K];
+      for (int a = 0; a < N; ++a) {
+        const double wa = c ? w[a] * c[a] : w[a];
+        if (wa == 0.0) continue;
+        model.phi(x + a * d, ph);
+        for (int k = 0; k < Model::K; ++k) s[k] += wa * ph[k];
+      }
+      return Model::basis_sum(s);
+    }
+    Mat<n> m = zeros<n>();
+    for (int a = 0; a < N; ++a) {
+      const double wa = c ? w[a] * c[a] : w[a];
+      if (wa == 0.0) continue;
+      const double* ta = t + a * d * n;
+      const double* ca = cov + a * d * d;
+      for (int j = 0; j < d; ++j)
+        for (int k = 0; k < d; ++k) {
+          const double cjk = wa * ca[j * d + k];
+          if (cjk == 0.0) continue;
+          for (int p = 0; p < n; ++p) {
+            const double tp = cjk * ta[j * n + p];
+            for (int q2 = p; q2 < n; ++q2) m[p * n + q2] += tp * ta[k * n + q2];
+          }
+        }
+    }
+    mirror_upper<n>(m);
+    return m;
+  }
+
+  // (T_a^T y) for one point, then (y, V0_a y') forms
+  void tdot(int a, const Vec<n>& y, double* out) const {
+    const double* ta = t + a * d * n;
+    for (int j = 0; j < d; ++j) out[j] = dot<n>(ta + j * n, y);
+  }
+  double quad(int a, const double* ty) const {  // ty^T C_a ty
+    if (!cov) { double s = 0.0; for (int j = 0; j < d; ++j) s += ty[j] * ty[j]; return s; }
+    const double* ca = cov + a * d * d;
+    double s = 0.0;
+    for (int j = 0; j < d; ++j) for (int k = 0; k < d; ++k) s += ty[j] * ca[j * d + k] * ty[k];
+    return s;
+  }
+  // q_a = (u, V0_a u) for every point
+  void vu(const Vec<n>& u, double* q) const {
+    double ty[d];
+    for (int a = 0; a < N; ++a) { tdot(a, u, ty); q[a] = quad(a, ty); }
+  }
+  // V0_a y for one point
+  void vapply(int a, const Vec<n>& y, double* out) const {
+    double ty[d], cty[d];
+    tdot(a, y, ty);
+    for (int j = 0; j < d; ++j) {
+      if (!cov) { cty[j] = ty[j]; continue; }
+      double s = 0.0;
+      for (int k = 0; k < d; ++k) s += cov[a * d * d + j * d + k] * ty[k];
+      cty[j] = s;
+    }
+    const double* ta = t + a * d * n;
+    for (int p = 0; p < n; ++p) {
+      double s = 0.0;
+      for (int j = 0; j < d; ++j) s += ta[j * n + p] * cty[j];
+      out[p] = s;
+    }
+  }
+  // tr[m V0_a] for symmetric m: sum_jk C_jk t_k^T m t_j
+  double trace_v0(int a, const Mat<n>& m) const {
+    const double* ta = t + a * d * n;
+    double s = 0.0;
+    for (int j = 0; j < d; ++j)
+      for (int k = 0; k < d; ++k) {
+        const double cjk = cov ? cov[a * d * d + j * d + k] : (j == k ? 1.0 : 0.0);
+        if (cjk == 0.0) continue;
+        double acc = 0.0;
+        for (int p = 0; p < n; ++p) {
+          double mp = 0.0;
+          for (int q2 = 0; q2 < n; ++q2) mp += m[p * n + q2] * ta[j * n + q2];
+          acc += ta[k * n + p] * mp;
+        }
+        s += cjk * acc;
+      }
+    return s;
+  }
+  double residual(int a, const Vec<n>& u) const { return dot<n>(xi + a * n, u); }
+
+  // Signed Sampson distances s_a (NaN-free: inf where q = 0 and r != 0) and
+  // J = sum_a w_a s_a^2.  s may be nullptr.
+  double sampson(const Vec<n>& u, double* s) const {
+    double j = 0.0;
+    double ty[d];
+    for (int a = 0; a < N; ++a) {
+      const double r = residual(a, u);
+      tdot(a, u, ty);
+      const double q = quad(a, ty);
+      double sa;
+      if (q > 0) sa = r / std::sqrt(q);
+      else sa = (r == 0.0) ? 0.0 : kInf;
+      if (s) s[a] = sa;
+      if (w[a] > 0) j += w[a] * sa * sa;
+    }
+    return j;
+  }
+  // J(u), NaN for non-finite u or J
+  double cost(const Vec<n>& u) const {
+    if (!all_finite<n>(u)) return kNaN;
+    const double j = sampson(u, nullptr);
+    return std::isfinite(j) ? j : kNaN;
+  }
+
+  // FNS matrices at u: M = sum w W xi xi^T, L = sum w W^2 r^2 V0 (X = M - L)
+  void fns_matrices(const Vec<n>& u, Mat<n>& m, Mat<n>& l) const {
+    double* wt = ws->q.data();
+    double* c2 = ws->r.data();
+    double ty[d];
+    for (int a = 0; a < N; ++a) {
+      tdot(a, u, ty);
+      const double q = quad(a, ty);
+      const double W = q > 0 ? 1.0 / q : 0.0;
+      const double r = residual(a, u);
+      wt[a] = W;
+      c2[a] = W * W * r * r;
+    }
+    m = moment(wt);
+    l = vsum(c2);
+  }
+};
+
+}  // namespace geomfit

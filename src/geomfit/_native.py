@@ -1,0 +1,197 @@
+"""The fast lane of the façade: one validation pass, one call of the compiled core
+(:mod:`geomfit._core`), a result whose derived fields are computed on first access.
+
+The NumPy generic path (:func:`geomfit.fit` with ``backend="numpy"``) is the definition of
+every method; the kernels reproduce it (the test suite compares u to 1e-9 and the status
+over batch shapes, weights, ragged, degenerate and failing problems).  This module only
+marshals arrays: what a kernel computes is in ``native/include/geomfit`` (docs/native.md).
+The extension is imported on first use, so ``import geomfit`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._validation import as_point_cov, as_points, as_weights
+from .errors import InvalidParameterError, ShapeError
+from .result import ConicFit
+
+__all__ = ["NATIVE_METHODS", "BACKENDS", "check_backend", "has_kernel", "fit_conic_native"]
+
+#: method name -> kernel id in native/include/geomfit/methods/registry.hpp (MethodId)
+_METHOD_IDS = {
+    "ls": 0, "taubin": 1, "hyper_ls": 2, "fns": 3, "ml": 4, "iterative_reweight": 5,
+    "renormalization": 6, "hyper_renormalization": 7, "heiv": 8, "pgn": 9,
+    "direct_ellipse": 10, "guaranteed_ellipse": 11,
+}
+#: the conic methods that have a native kernel (backend="auto" uses it)
+NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn")
+#: options each kernel understands (any other option: the NumPy path)
+_KERNEL_OPTIONS = {
+    "fns": ("init", "stabilized", "safeguard"),
+    "ml": ("init", "inner", "stabilized", "safeguard"),
+    "heiv": ("init", "safeguard"),
+    "pgn": ("init", "safeguard"),
+    "guaranteed_ellipse": ("starts",),
+}
+_INIT = {"taubin": 0, "hyper_ls": 1}
+_INNER = {"fns": 0, "heiv": 1, "pgn": 2}
+BACKENDS = ("auto", "native", "numpy")
+
+_core = None
+
+
+def core():
+    """The compiled module (imported on first use)."""
+    global _core
+    if _core is None:
+        from . import _core as mod
+
+        _core = mod
+    return _core
+
+
+def check_backend(backend) -> str:
+    if backend not in BACKENDS:
+        raise InvalidParameterError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return backend
+
+
+def check_threads(n_threads) -> int:
+    """``None`` (all cores) -> 0 for the kernel; else a positive integer."""
+    if n_threads is None:
+        return 0
+    if isinstance(n_threads, bool) or not isinstance(n_threads, (int, np.integer)) or n_threads < 1:
+        raise InvalidParameterError(f"n_threads must be None or a positive integer, got {n_threads!r}")
+    return int(n_threads)
+
+
+def has_kernel(model, method: str, options: dict, normalize_data) -> bool:
+    """Whether ``fit(model, ..., method, **options)`` can run on a native kernel."""
+    if type(model) is not _conic_model_type() or method not in NATIVE_METHODS:
+        return False
+    if normalize_data is not None:  # an explicit choice of coordinates: the generic path
+        return False
+    allowed = _KERNEL_OPTIONS.get(method, ())
+    for key, val in options.items():
+        if key not in allowed:
+            return False
+        if key == "init" and val not in _INIT:
+            return False
+        if key == "inner" and val not in _INNER:
+            return False
+    return True
+
+
+def _conic_model_type():
+    global _CONIC
+    if _CONIC is None:
+        from .models.conic import ConicModel
+
+        _CONIC = ConicModel
+    return _CONIC
+
+
+_CONIC = None
+_OFFSETS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _offsets(p: int, n: int) -> np.ndarray:
+    key = (p, n)
+    off = _OFFSETS.get(key)
+    if off is None:
+        off = np.arange(p + 1, dtype=np.int64) * n
+        off.flags.writeable = False
+        if len(_OFFSETS) > 64:
+            _OFFSETS.clear()
+        _OFFSETS[key] = off
+    return off
+
+
+def _points(data) -> np.ndarray:
+    if type(data) is np.ndarray and data.dtype == np.float64 and data.ndim >= 2 and data.shape[-1] == 2:
+        return data if data.flags.c_contiguous else np.ascontiguousarray(data)
+    return as_points(data, 2)
+
+
+def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, options,
+                     n_threads) -> ConicFit:
+    """:func:`geomfit.fit` of a :class:`~geomfit.ConicModel` on a native kernel
+    (arguments already checked by the façade, but for the arrays)."""
+    x = _points(data)
+    bshape = x.shape[:-2]
+    npts = x.shape[-2]
+    u0a = None
+    if u0 is not None:
+        u0a = np.array(u0, dtype=float)
+        if u0a.shape[-1:] != (6,):
+            raise ShapeError(f"Expected u0 of shape (..., 6), got {u0a.shape}")
+        try:
+            bshape = np.broadcast_shapes(bshape, u0a.shape[:-1])
+        except ValueError:
+            raise ShapeError(
+                f"u0 batch shape {u0a.shape[:-1]} does not broadcast with the data's {bshape}"
+            ) from None
+    p = math.prod(bshape)
+    if x.shape[:-2] != bshape:
+        x = np.ascontiguousarray(np.broadcast_to(x, bshape + (npts, 2)))
+    xf = x.reshape(p * npts, 2)
+    wf = None
+    if weights is not None:
+        wf = np.ascontiguousarray(np.broadcast_to(as_weights(weights, x.shape[:-1]), bshape + (npts,))).reshape(-1)
+    cf = None
+    if cov is not None:
+        cf = np.ascontiguousarray(np.broadcast_to(as_point_cov(cov, x.shape[:-1], 2), bshape + (npts, 2, 2))).reshape(-1, 2, 2)
+    u0f = None if u0a is None else np.ascontiguousarray(np.broadcast_to(u0a, bshape + (6,))).reshape(p, 6)
+    off = _offsets(p, npts)
+    f0 = float(model.f0)
+    want_xhat = method == "ml"
+    c = core()
+    out = c.fit_conic(
+        xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter,
+        _INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
+        bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
+        int(options.get("starts", 0) or 0), want_xhat, n_threads,
+    )
+    u, un, norm, status, n_iter, cost, sigma, resid, flags, wfac, xhat = out
+    extra = {"u_norm": un.reshape(bshape + (6,)), "norm": norm.reshape(bshape + (3,))}
+    if flags.any():
+        extra["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)
+    if xhat is not None:
+        xh = xhat.reshape(bshape + (npts, 2))
+        extra["x_hat"] = xh
+        extra["reprojection_error"] = _reprojection(x, xh, wf, cf, bshape, npts)
+
+    def cov_fn():
+        nc = c.conic_cov(xf, off, wf, cf, un, norm, status, wfac, f0, n_threads)
+        return nc.reshape(bshape + (6, 6))
+
+    return ConicFit._fast(
+        u=u.reshape(bshape + (6,)),
+        method=method,
+        status=status.reshape(bshape),
+        n_iter=n_iter.reshape(bshape),
+        cost=cost.reshape(bshape),
+        residuals=resid.reshape(bshape + (npts,)),
+        sigma=sigma.reshape(bshape),
+        model=model,
+        _cov_fn=cov_fn,
+        _extra=extra,
+    )
+
+
+def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:
+    """``sum_a w_a (x_a - x_hat_a)^T V0[x_a]^-1 (x_a - x_hat_a)`` (pixels^2)."""
+    dx = x - xh
+    if cf is None:
+        q = np.sum(dx * dx, axis=-1)
+    else:
+        cv = cf.reshape(bshape + (npts, 2, 2))
+        det = cv[..., 0, 0] * cv[..., 1, 1] - cv[..., 0, 1] * cv[..., 1, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = (cv[..., 1, 1] * dx[..., 0] ** 2 - (cv[..., 0, 1] + cv[..., 1, 0]) * dx[..., 0] * dx[..., 1]
+                 + cv[..., 0, 0] * dx[..., 1] ** 2) / det
+    w = np.ones(bshape + (npts,)) if wf is None else wf.reshape(bshape + (npts,))
+    return np.sum(np.where(w > 0, w * q, 0.0), axis=-1)

@@ -1,0 +1,221 @@
+"""The compiled kernels (geomfit._core) against the NumPy generic path, their definition.
+
+Every native method is compared with ``backend="numpy"`` over batch shapes, weights,
+ragged batches, point covariances, start values, options, degenerate and failing
+problems: u to 1e-9 (up to sign), the same status, cost / residuals / sigma / covariance
+to ~1e-8 relative.  Also: results bit-identical for any thread count and batch
+composition, the backend switch, and the extreme inputs that used to come back as
+status OK with NaN outputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import geomfit
+from geomfit import _native
+from geomfit.errors import InvalidParameterError, ShapeError, Status
+
+METHODS = list(_native.NATIVE_METHODS)
+#: options tried for each method (besides the defaults)
+OPTIONS = {
+    "fns": [{"init": "hyper_ls"}, {"stabilized": True}, {"safeguard": False}],
+    "ml": [{"init": "hyper_ls"}, {"inner": "heiv"}],
+    "heiv": [{"init": "hyper_ls"}],
+    "pgn": [{"init": "hyper_ls"}],
+    "guaranteed_ellipse": [{"starts": 2}],
+}
+
+
+def arcs(p, n=60, sigma=0.5, arc=(0.0, 3.5), center=(320.0, 240.0), axes=(150.0, 80.0),
+         seed=0):
+    rng = np.random.default_rng(seed)
+    t0 = rng.uniform(0, 2 * np.pi, p)
+    t = t0[:, None] + np.linspace(arc[0], arc[1], n)[None, :]
+    th = rng.uniform(0, np.pi, p)[:, None]
+    x = axes[0] * np.cos(t)
+    y = axes[1] * np.sin(t)
+    pts = np.stack([center[0] + x * np.cos(th) - y * np.sin(th),
+                    center[1] + x * np.sin(th) + y * np.cos(th)], -1)
+    return pts + rng.normal(0, sigma, pts.shape)
+
+
+def u_dist(a, b):
+    """max |a - b| up to sign, per problem (NaN-aware: both NaN counts as 0)."""
+    d = np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1))
+    both_nan = np.isnan(a).all(-1) & np.isnan(b).all(-1)
+    return np.where(both_nan, 0.0, d)
+
+
+def compare(nat, ref, utol=1e-9, rtol=1e-8):
+    np.testing.assert_array_equal(nat.status, ref.status)
+    assert nat.u.shape == ref.u.shape and nat.residuals.shape == ref.residuals.shape
+    assert np.all(u_dist(nat.u, ref.u) <= utol), np.max(u_dist(nat.u, ref.u))
+    ok = np.asarray(ref.ok)
+    for name in ("cost", "sigma"):
+        a, b = np.asarray(getattr(nat, name)), np.asarray(getattr(ref, name))
+        np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=1e-12)
+        assert np.all(np.isnan(a[~ok]))
+    scale = np.nanmax(np.abs(ref.residuals)) if np.isfinite(ref.residuals).any() else 1.0
+    np.testing.assert_allclose(nat.residuals, ref.residuals, rtol=0, atol=1e-7 * max(scale, 1e-3))
+    cn, cr = nat.normalized_cov, ref.normalized_cov
+    np.testing.assert_allclose(cn[ok], cr[ok], rtol=1e-6, atol=1e-6 * np.nanmax(np.abs(cr[ok]), initial=0))
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("bshape", [(), (1,), (3, 2)])
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 2.0])
+def test_native_equals_numpy(method, bshape, sigma):
+    p = int(np.prod(bshape))
+    x = arcs(p, sigma=sigma, seed=hash((method, bshape, sigma)) % 1000).reshape(bshape + (60, 2))
+    nat = geomfit.fit_conic(x, method, backend="native", errors="nan")
+    ref = geomfit.fit_conic(x, method, backend="numpy", errors="nan")
+    compare(nat, ref)
+    # noise-free data: exact
+    if sigma == 0.0:
+        assert np.all(nat.status == 0)
+        assert np.nanmax(np.abs(nat.residuals)) < 1e-8
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_native_options_weights_cov_u0(method):
+    x = arcs(8, n=40, sigma=0.8, arc=(0, 2.5), seed=3)
+    rng = np.random.default_rng(4)
+    w = rng.uniform(0.2, 3.0, (8, 40))
+    w[:, :5] = 0.0
+    a = rng.uniform(0.3, 2.0, (8, 40))
+    cov = np.zeros((8, 40, 2, 2))
+    cov[..., 0, 0] = a
+    cov[..., 1, 1] = 1.0 / a
+    cov[..., 0, 1] = cov[..., 1, 0] = 0.3
+    cases = [{"weights": w}, {"cov": cov}, {"cov": np.array([[2.0, 0.5], [0.5, 1.0]])},
+             {"weights": w * 1e200}, {"weights": w * 1e-200}]
+    cases += [dict(o) for o in OPTIONS.get(method, [])]
+    spec = geomfit.METHODS[method]
+    if spec.iterative:
+        u0 = geomfit.fit_conic(x, "taubin", backend="numpy").u
+        cases.append({"u0": u0})
+    for kw in cases:
+        nat = geomfit.fit_conic(x, method, backend="native", errors="nan", **kw)
+        ref = geomfit.fit_conic(x, method, backend="numpy", errors="nan", **kw)
+        compare(nat, ref)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_native_ragged_and_failing_problems(method):
+    rng = np.random.default_rng(7)
+    good = arcs(3, n=50, sigma=0.5, seed=8)
+    sets = [good[0][:12], good[1], good[2][:30],
+            np.column_stack([np.linspace(0, 100, 20), np.linspace(5, 50, 20)]),  # a line
+            good[0][:4],  # too few
+            np.repeat(good[1][:3], 4, axis=0),  # repeated points
+            np.full((10, 2), 7.0)]  # all equal
+    nanset = good[2].copy()
+    nanset[3] = np.nan
+    sets.append(nanset)
+    nat = geomfit.fit_conic(sets, method, backend="native", errors="nan")
+    ref = geomfit.fit_conic(sets, method, backend="numpy", errors="nan")
+    compare(nat, ref)
+    assert nat.status[3] == Status.DEGENERATE and nat.status[4] == Status.TOO_FEW_POINTS
+    assert nat.status[7] == Status.NON_FINITE
+    # each problem alone gives bitwise the same result as inside the batch
+    for i, s in enumerate(sets):
+        one = geomfit.fit_conic(s, method, backend="native", errors="nan")
+        assert one.status == nat.status[i]
+        np.testing.assert_array_equal(one.u, nat.u[i])
+    del rng
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_bit_identical_for_any_thread_count_and_batch(method):
+    x = arcs(300, n=80, sigma=1.0, seed=11)
+    one = geomfit.fit_conic(x, method, errors="nan", n_threads=1)
+    two = geomfit.fit_conic(x, method, errors="nan", n_threads=2)
+    allc = geomfit.fit_conic(x, method, errors="nan")
+    for other in (two, allc):
+        np.testing.assert_array_equal(one.u, other.u)
+        np.testing.assert_array_equal(one.status, other.status)
+        np.testing.assert_array_equal(one.residuals, other.residuals)
+    sub = geomfit.fit_conic(x[[5, 17, 299]], method, errors="nan", n_threads=2)
+    np.testing.assert_array_equal(sub.u, one.u[[5, 17, 299]])
+
+
+def test_backend_switch():
+    x = arcs(1, sigma=0.3, seed=1)[0]
+    with pytest.raises(InvalidParameterError, match="backend"):
+        geomfit.fit_conic(x, backend="gpu")
+    with pytest.raises(InvalidParameterError, match="n_threads"):
+        geomfit.fit_conic(x, n_threads=0)
+    # a method without a kernel, or an option the kernel does not take
+    with pytest.raises(InvalidParameterError, match="no native kernel"):
+        geomfit.fit(geomfit.FundamentalModel(), np.zeros((10, 4)), "efns", backend="native")
+    with pytest.raises(InvalidParameterError, match="no native kernel"):
+        geomfit.fit_conic(x, "fns", normalize_data=True, backend="native")
+    f = geomfit.fit_conic(x, "fns", normalize_data=True)  # auto: the generic path
+    assert f.ok
+
+
+@pytest.mark.parametrize("offset", [1e5, 1e6, 1e7, 1e9])
+@pytest.mark.parametrize("method", ["hyper_ls", "fns"])
+def test_far_from_origin_never_ok_with_nan(offset, method):
+    """An ellipse far from the origin: its parameters are exact (computed from the fit in
+    normalized coordinates), or the status says the conic cannot be represented."""
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    e = np.stack([320 + 150 * np.cos(t), 240 + 80 * np.sin(t)], -1)
+    for backend in ("native", "numpy"):
+        f = geomfit.fit_conic(e + offset, method, errors="nan", backend=backend)
+        if f.ok:
+            assert np.all(np.isfinite(f.u))
+            np.testing.assert_allclose(f.ellipse.center, [320 + offset, 240 + offset], rtol=0, atol=1e-6 * offset)
+            np.testing.assert_allclose(f.ellipse.semi_axes, [150, 80], rtol=1e-6)
+        else:
+            assert f.status == Status.NUMERICAL
+            assert "cannot be represented" in f.message() or backend == "numpy"
+    nat = geomfit.fit_conic(e + offset, method, errors="nan")
+    if offset <= 1e6:  # the native self-check in user coordinates passes up to here (at
+        # 1e7 the user-coordinate conic reproduces the residuals to ~1e-4 px only)
+        assert nat.ok
+
+
+def test_thin_ellipse_far_out():
+    t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    e = np.stack([2200 + 100 * np.cos(t), 2200 + 1.0 * np.sin(t)], -1)
+    f = geomfit.fit_conic(e, "fns")
+    np.testing.assert_allclose(f.ellipse.center, [2200, 2200], atol=1e-6)
+    np.testing.assert_allclose(f.ellipse.semi_axes, [100, 1], rtol=1e-8)
+
+
+def test_extreme_scales_documented():
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    e = np.stack([320 + 150 * np.cos(t), 240 + 80 * np.sin(t)], -1)
+    for scale in (1e-300, 1e-200, 1e-160, 1e55, 1e150, 1e300):
+        f = geomfit.fit_conic(e * scale, "fns", errors="nan")
+        if f.ok:
+            assert np.all(np.isfinite(f.u))
+            np.testing.assert_allclose(f.ellipse.semi_axes, [150 * scale, 80 * scale], rtol=1e-6)
+        else:
+            assert f.status in (Status.NUMERICAL, Status.DEGENERATE)
+            assert np.all(np.isnan(f.u))
+
+
+@pytest.mark.parametrize("bad", [np.zeros((10, 2)) + 1j, np.array([["a", "b"]] * 6),
+                                 np.array([[object(), 1]] * 6, dtype=object)])
+def test_non_real_input_raises(bad):
+    with pytest.raises(ShapeError, match="real numeric"):
+        geomfit.fit_conic(bad)
+
+
+def test_kernel_rejects_malformed_arrays():
+    """The binding checks what it must to stay memory-safe."""
+    core = _native.core()
+    x = np.zeros((10, 2))
+    args = (None, None, None, 3, 600.0, 1e-10, 100, 0, False, True, 0, 0, False, 1)
+    with pytest.raises(ValueError):
+        core.fit_conic(x, np.array([0, 11], dtype=np.int64), *args)
+    with pytest.raises(ValueError):
+        core.fit_conic(x, np.array([0, 6, 3, 10], dtype=np.int64), *args)
+    with pytest.raises(ValueError):
+        core.fit_conic(np.zeros((10, 3)), np.array([0, 10], dtype=np.int64), *args)
+    with pytest.raises(ValueError):
+        core.fit_conic(x, np.array([0, 10], dtype=np.int64), np.ones(9), *args[1:])
