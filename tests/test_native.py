@@ -24,7 +24,7 @@ OPTIONS = {
     "ml": [{"init": "hyper_ls"}, {"inner": "heiv"}],
     "heiv": [{"init": "hyper_ls"}],
     "pgn": [{"init": "hyper_ls"}],
-    "guaranteed_ellipse": [{"starts": 2}],
+    "guaranteed_ellipse": [{"starts": "all"}],
 }
 
 
@@ -48,8 +48,19 @@ def u_dist(a, b):
     return np.where(both_nan, 0.0, d)
 
 
+#: guaranteed_ellipse's LM stops on a relative change of J of 1e-15, decided by rounding:
+#: the reference itself moves by 1e-8..1e-7 in u when the points are reordered, and flips
+#: OK <-> MAX_ITER at the iteration limit; it is compared at that precision
+LOOSE = {"guaranteed_ellipse": 1e-6}
+
+
 def compare(nat, ref, utol=1e-9, rtol=1e-8):
-    np.testing.assert_array_equal(nat.status, ref.status)
+    if nat.method in LOOSE:
+        utol, rtol = LOOSE[nat.method], 1e-7
+        same = (nat.status == ref.status) | (np.asarray(nat.ok) & np.asarray(ref.ok))
+        assert np.all(same)
+    else:
+        np.testing.assert_array_equal(nat.status, ref.status)
     assert nat.u.shape == ref.u.shape and nat.residuals.shape == ref.residuals.shape
     assert np.all(u_dist(nat.u, ref.u) <= utol), np.max(u_dist(nat.u, ref.u))
     ok = np.asarray(ref.ok)
@@ -219,3 +230,12 @@ def test_kernel_rejects_malformed_arrays():
         core.fit_conic(np.zeros((10, 3)), np.array([0, 10], dtype=np.int64), *args)
     with pytest.raises(ValueError):
         core.fit_conic(x, np.array([0, 10], dtype=np.int64), np.ones(9), *args[1:])
+
+
+def test_sanitized_build_is_the_one_loaded():
+    """tools/sanitize.sh points GEOMFIT_CORE at the ASan build: make sure it is used."""
+    import os
+
+    path = os.environ.get("GEOMFIT_CORE")
+    if path:
+        assert os.path.samefile(_native.core().__file__, path)

@@ -27,7 +27,8 @@ _METHOD_IDS = {
     "direct_ellipse": 10, "guaranteed_ellipse": 11,
 }
 #: the conic methods that have a native kernel (backend="auto" uses it)
-NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn")
+NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn", "direct_ellipse",
+                  "guaranteed_ellipse")
 #: options each kernel understands (any other option: the NumPy path)
 _KERNEL_OPTIONS = {
     "fns": ("init", "stabilized", "safeguard"),
@@ -38,6 +39,7 @@ _KERNEL_OPTIONS = {
 }
 _INIT = {"taubin": 0, "hyper_ls": 1}
 _INNER = {"fns": 0, "heiv": 1, "pgn": 2}
+_STARTS = {"best": 0, "all": 1}
 BACKENDS = ("auto", "native", "numpy")
 
 _core = None
@@ -47,7 +49,19 @@ def core():
     """The compiled module (imported on first use)."""
     global _core
     if _core is None:
-        from . import _core as mod
+        import os
+
+        path = os.environ.get("GEOMFIT_CORE")
+        if path:  # another build of the extension (tools/sanitize.sh: ASan/UBSan)
+            import importlib.machinery
+            import importlib.util
+
+            loader = importlib.machinery.ExtensionFileLoader("geomfit._core", path)
+            spec = importlib.util.spec_from_file_location("geomfit._core", path, loader=loader)
+            mod = importlib.util.module_from_spec(spec)
+            loader.exec_module(mod)
+        else:
+            from . import _core as mod
 
         _core = mod
     return _core
@@ -81,6 +95,8 @@ def has_kernel(model, method: str, options: dict, normalize_data) -> bool:
         if key == "init" and val not in _INIT:
             return False
         if key == "inner" and val not in _INNER:
+            return False
+        if key == "starts" and val not in _STARTS:
             return False
     return True
 
@@ -153,7 +169,7 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter,
         _INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
         bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
-        int(options.get("starts", 0) or 0), want_xhat, n_threads,
+        _STARTS.get(options.get("starts", "best"), 0), want_xhat, n_threads,
     )
     u, un, norm, status, n_iter, cost, sigma, resid, flags, wfac, xhat = out
     extra = {"u_norm": un.reshape(bshape + (6,)), "norm": norm.reshape(bshape + (3,))}

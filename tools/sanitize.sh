@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Build the native core under AddressSanitizer + UndefinedBehaviorSanitizer and run the
+# native tests (including the hypothesis fuzzing) against that build.  Run by .ci/run.
+#   tools/sanitize.sh [pytest args...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+B=${GEOMFIT_ASAN_BUILD:-build/asan}
+cmake -S . -B "$B" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DGEOMFIT_SANITIZE=address,undefined \
+  -DPython_EXECUTABLE="$(command -v python)" > "$B.log" 2>&1 || { cat "$B.log"; exit 1; }
+cmake --build "$B" >> "$B.log" 2>&1 || { cat "$B.log"; exit 1; }
+so=$(ls "$B"/_core*.so | head -1)
+asan=$(gcc -print-file-name=libasan.so)
+ubsan=$(gcc -print-file-name=libubsan.so)
+echo "sanitized core: $so"
+GEOMFIT_CORE="$so" LD_PRELOAD="$asan:$ubsan" \
+  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 \
+  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+  python -m pytest -q -p no:cacheprovider tests/test_native.py tests/test_native_fuzz.py "$@"
