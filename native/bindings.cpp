@@ -60,14 +60,13 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
   if (method < 0 || method >= M_COUNT) throw std::invalid_argument("unknown method id");
   if (!(f0 > 0) || !std::isfinite(f0)) throw std::invalid_argument("f0 must be positive");
   const std::size_t p = static_cast<std::size_t>(P), t = static_cast<std::size_t>(T);
-  Owned<double> u(6 * p), un(6 * p), nrm(3 * p), cost(p), sigma(p), resid(t), wfac(p),
-      xhat(want_xhat ? 2 * t : 0);
-  Owned<std::int64_t> status(p), n_iter(p);
-  Owned<std::int32_t> flags(p);
+  Owned<double> rec(kRec * p), resid(t);
+  std::optional<Owned<double>> xhat;
+  if (want_xhat) xhat.emplace(2 * t);
+  Owned<std::int64_t> ints(kInts * p);
   ConicInput in{x.data(), offsets.data(), w ? w->data() : nullptr, cov ? cov->data() : nullptr,
                 u0 ? u0->data() : nullptr, f0};
-  ConicOutput out{u.data, un.data, nrm.data, status.data, n_iter.data, cost.data, sigma.data,
-                  resid.data, flags.data, wfac.data, want_xhat ? xhat.data : nullptr};
+  ConicOutput out{rec.data, ints.data, resid.data, want_xhat ? xhat->data : nullptr};
   Options opt;
   opt.tol = tol;
   opt.max_iter = max_iter;
@@ -83,24 +82,21 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
       fit_one_conic(i, in, out, method, opt, ws);
     });
   }
-  return nb::make_tuple(to_numpy(u, {p, 6}), to_numpy(un, {p, 6}), to_numpy(nrm, {p, 3}),
-                        to_numpy(status, {p}), to_numpy(n_iter, {p}), to_numpy(cost, {p}),
-                        to_numpy(sigma, {p}), to_numpy(resid, {t}), to_numpy(flags, {p}),
-                        to_numpy(wfac, {p}),
-                        want_xhat ? nb::cast(to_numpy(xhat, {t, 2})) : nb::none());
+  return nb::make_tuple(to_numpy(rec, {p, static_cast<std::size_t>(kRec)}),
+                        to_numpy(ints, {p, static_cast<std::size_t>(kInts)}), to_numpy(resid, {t}),
+                        want_xhat ? nb::cast(to_numpy(*xhat, {t, 2})) : nb::none());
 }
 
-static nb::ndarray<nb::numpy, double> conic_cov(CArr x, IArr offsets, std::optional<CArr> w,
-                                                std::optional<CArr> cov, CArr un, CArr nrm,
-                                                nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> status,
-                                                CArr wfac, double f0, int n_threads) {
+static nb::ndarray<nb::numpy, double> conic_cov(
+    CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov, CArr rec,
+    nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> ints, double f0, int n_threads) {
   if (x.ndim() != 2 || x.shape(1) != 2) throw std::invalid_argument("x must be (T, 2)");
   const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
   check_offsets(offsets, T);
   const std::int64_t P = static_cast<std::int64_t>(offsets.shape(0)) - 1;
   const std::size_t p = static_cast<std::size_t>(P);
-  if (un.size() != 6 * p || nrm.size() != 3 * p || status.size() != p || wfac.size() != p)
-    throw std::invalid_argument("un, norm, status, wfac must describe P problems");
+  if (rec.size() != kRec * p || ints.size() != kInts * p)
+    throw std::invalid_argument("rec and ints must be fit_conic's outputs for these problems");
   if (w && static_cast<std::int64_t>(w->size()) != T) throw std::invalid_argument("w must be (T,)");
   if (cov && static_cast<std::int64_t>(cov->size()) != 4 * T) throw std::invalid_argument("cov must be (T, 2, 2)");
   Owned<double> out(36 * p);
@@ -110,7 +106,7 @@ static nb::ndarray<nb::numpy, double> conic_cov(CArr x, IArr offsets, std::optio
     nb::gil_scoped_release release;
     const int threads = resolve_threads(n_threads, P, T);
     parallel_for(P, threads, [&](std::int64_t i, Workspace& ws) {
-      conic_cov_one(i, in, un.data(), nrm.data(), status.data(), wfac.data(), out.data, ws);
+      conic_cov_one(i, in, rec.data(), ints.data(), out.data, ws);
     });
   }
   return to_numpy(out, {p, 6, 6});
@@ -124,7 +120,10 @@ NB_MODULE(_core, m) {
         nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
         nb::arg("n_threads"));
   m.def("conic_cov", &conic_cov, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
-        nb::arg("cov").none(), nb::arg("un"), nb::arg("norm"), nb::arg("status"),
-        nb::arg("wfac"), nb::arg("f0"), nb::arg("n_threads"));
+        nb::arg("cov").none(), nb::arg("rec"), nb::arg("ints"), nb::arg("f0"),
+        nb::arg("n_threads"));
+  m.attr("REC_COLUMNS") = nb::make_tuple(kRec, static_cast<int>(R_U), static_cast<int>(R_UN),
+                                         static_cast<int>(R_NORM), static_cast<int>(R_COST),
+                                         static_cast<int>(R_SIGMA), static_cast<int>(R_WFAC));
   m.attr("n_methods") = static_cast<int>(M_COUNT);
 }

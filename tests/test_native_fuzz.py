@@ -1,7 +1,7 @@
 """Hypothesis drives the native kernels with adversarial inputs: NaN, inf, scales of
 1e+-300, duplicates, all-equal points, zero and huge weights.  No crash, no exception,
 and never a silent wrong answer: a problem reported OK (or MAX_ITER) has a finite unit u,
-finite residuals at its finite points and a finite cost."""
+finite residuals at its finite points and a non-negative cost (+inf where J in pixels^2 overflows)."""
 
 from __future__ import annotations
 
@@ -57,8 +57,10 @@ def check(res):
     assert np.all(np.isfinite(u[ok]))
     np.testing.assert_allclose(np.linalg.norm(u[ok], axis=-1), 1.0, rtol=1e-12)
     assert np.all(np.isnan(u[~ok]))
+    # (J is in pixels^2 times the weights: at |x| ~ 1e150 with weights ~ 1e300 it overflows
+    # to +inf, as documented, but it is never NaN)
     cost = np.atleast_1d(res.cost)
-    assert np.all(np.isfinite(cost[ok]))
+    assert np.all(cost[ok] >= 0)
 
 
 @pytest.mark.parametrize("method", _native.NATIVE_METHODS)

@@ -27,7 +27,8 @@ _METHOD_IDS = {
     "direct_ellipse": 10, "guaranteed_ellipse": 11,
 }
 #: the conic methods that have a native kernel (backend="auto" uses it)
-NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn", "direct_ellipse",
+NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn", "iterative_reweight",
+                  "renormalization", "hyper_renormalization", "direct_ellipse",
                   "guaranteed_ellipse")
 #: options each kernel understands (any other option: the NumPy path)
 _KERNEL_OPTIONS = {
@@ -165,37 +166,76 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     f0 = float(model.f0)
     want_xhat = method == "ml"
     c = core()
-    out = c.fit_conic(
+    rec, ints, resid, xhat = c.fit_conic(
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter,
         _INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
         bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
         _STARTS.get(options.get("starts", "best"), 0), want_xhat, n_threads,
     )
-    u, un, norm, status, n_iter, cost, sigma, resid, flags, wfac, xhat = out
-    extra = {"u_norm": un.reshape(bshape + (6,)), "norm": norm.reshape(bshape + (3,))}
-    if flags.any():
-        extra["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)
-    if xhat is not None:
-        xh = xhat.reshape(bshape + (npts, 2))
-        extra["x_hat"] = xh
-        extra["reprojection_error"] = _reprojection(x, xh, wf, cf, bshape, npts)
+    res = NativeConicFit._fast(method=method, model=model)
+    d = res.__dict__
+    d["_raw"] = (rec, ints, resid, xhat, bshape, npts, x, wf, cf)
+    d["_cov_fn"] = res._native_cov
+    d["_core_args"] = (xf, off, wf, cf, f0, n_threads)
+    return res
 
-    def cov_fn():
-        nc = c.conic_cov(xf, off, wf, cf, un, norm, status, wfac, f0, n_threads)
-        return nc.reshape(bshape + (6, 6))
 
-    return ConicFit._fast(
-        u=u.reshape(bshape + (6,)),
-        method=method,
-        status=status.reshape(bshape),
-        n_iter=n_iter.reshape(bshape),
-        cost=cost.reshape(bshape),
-        residuals=resid.reshape(bshape + (npts,)),
-        sigma=sigma.reshape(bshape),
-        model=model,
-        _cov_fn=cov_fn,
-        _extra=extra,
-    )
+#: fields of NativeConicFit read from the kernel's packed outputs: (array, columns)
+_REC = {"u": slice(0, 6), "cost": 15, "sigma": 16}
+_INTS = {"status": 0, "n_iter": 1}
+
+
+class NativeConicFit(ConicFit):
+    """A :class:`~geomfit.ConicFit` from a native kernel: its fields are views of the
+    kernel's packed outputs, made on first access (a single fit is a few microseconds;
+    building a dozen arrays it may never read would double that)."""
+
+    def __getattr__(self, name):
+        raw = self.__dict__.get("_raw")
+        if raw is None:
+            raise AttributeError(name)
+        rec, ints, resid, xhat, bshape, npts, x, wf, cf = raw
+        if name in _REC:
+            col = _REC[name]
+            val = rec[:, col].reshape(bshape + ((6,) if isinstance(col, slice) else ()))
+        elif name in _INTS:
+            val = ints[:, _INTS[name]].reshape(bshape)
+        elif name == "residuals":
+            val = resid.reshape(bshape + (npts,))
+        elif name == "_extra":
+            val = {"u_norm": rec[:, 6:12].reshape(bshape + (6,)),
+                   "norm": rec[:, 12:15].reshape(bshape + (3,))}
+            flags = ints[:, 2]
+            if flags.any():
+                val["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)
+            if xhat is not None:
+                xh = xhat.reshape(bshape + (npts, 2))
+                val["x_hat"] = xh
+                val["reprojection_error"] = _reprojection(x, xh, wf, cf, bshape, npts)
+        else:
+            raise AttributeError(name)
+        self.__dict__[name] = val
+        return val
+
+    def _native_cov(self):
+        xf, off, wf, cf, f0, n_threads = self._core_args
+        rec, ints = self._raw[0], self._raw[1]
+        nc = core().conic_cov(xf, off, wf, cf, rec, ints, f0, n_threads)
+        return nc.reshape(self._raw[4] + (6, 6))
+
+    def __getstate__(self):
+        for f in ("u", "status", "n_iter", "cost", "residuals", "sigma", "_extra"):
+            getattr(self, f)
+        state = dict(self.__dict__)
+        nc = self.normalized_cov
+        for key in ("_raw", "_core_args"):
+            state.pop(key, None)
+        state["_cov_fn"] = None
+        state["normalized_cov"] = nc
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
 
 def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:

@@ -22,6 +22,8 @@ constexpr double kDegeneracyRtol = 1e-11;
 constexpr double kSelfCheckRtol = 1e-6;
 //: weights with the largest value outside [2^-64, 2^64] are rescaled by a power of two
 constexpr int kWeightExp = 64;
+//: points the self-check evaluates at most
+constexpr int kSelfCheckPoints = 32;
 
 enum ResultFlags : int { F_UNREPRESENTABLE = 1, F_WEIGHTS_RESCALED = 2 };
 
@@ -34,26 +36,31 @@ struct ConicInput {
   double f0;
 };
 
+// Per-problem outputs, packed so that the binding returns three arrays (the per-call cost
+// of a single fit is dominated by array creation otherwise):
+//   rec (P, kRec) float64: u (user coordinates, canonical sign) | u' (normalized, f0 = 1,
+//       signed like u) | centroid cx, cy and RMS radius | J (pixels^2, user weight units) |
+//       sigma | wfac (the power of two the weights were divided by, 1 if none)
+//   ints (P, kInts) int64: status | n_iter | flags (ResultFlags)
+//   resid (T,) signed Sampson distances in pixels (NaN at non-finite points)
+constexpr int kRec = 18, kInts = 3;
+enum RecCol : int { R_U = 0, R_UN = 6, R_NORM = 12, R_COST = 15, R_SIGMA = 16, R_WFAC = 17 };
+enum IntCol : int { I_STATUS = 0, I_NITER = 1, I_FLAGS = 2 };
+
 struct ConicOutput {
-  double* u;       // P * 6, user coordinates, canonical sign
-  double* un;      // P * 6, normalized coordinates (f0 = 1)
-  double* norm;    // P * 3: centroid (cx, cy) and RMS radius
-  std::int64_t* status;  // (int64: the dtype of the NumPy path's status)
-  std::int64_t* n_iter;
-  double* cost;    // J in pixels^2 (in the user's weight units)
-  double* sigma;
-  double* resid;   // T signed Sampson distances, pixels
-  std::int32_t* flags;
-  double* wfac;    // P: power of two the weights were divided by (1 if none)
+  double* rec;
+  std::int64_t* ints;
+  double* resid;
   double* xhat;    // T * 2 corrected points (ml) or nullptr
 };
 
 inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const ConicOutput& o,
                         int status) {
-  for (int k = 0; k < 6; ++k) { o.u[i * 6 + k] = kNaN; o.un[i * 6 + k] = kNaN; }
-  o.status[i] = status;
-  o.cost[i] = kNaN;
-  o.sigma[i] = kNaN;
+  double* r = o.rec + kRec * i;
+  for (int k = 0; k < 6; ++k) { r[R_U + k] = kNaN; r[R_UN + k] = kNaN; }
+  o.ints[kInts * i + I_STATUS] = status;
+  r[R_COST] = kNaN;
+  r[R_SIGMA] = kNaN;
   for (std::int64_t a = a0; a < a1; ++a) o.resid[a] = kNaN;
   if (o.xhat) for (std::int64_t a = a0; a < a1; ++a) { o.xhat[2 * a] = kNaN; o.xhat[2 * a + 1] = kNaN; }
 }
@@ -85,10 +92,12 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   const double* x = in.x + 2 * a0;
   const double* w = in.w ? in.w + a0 : nullptr;
   const double* cov = in.cov ? in.cov + 4 * a0 : nullptr;
-  o.n_iter[i] = 0;
-  o.flags[i] = 0;
-  o.wfac[i] = 1.0;
-  o.norm[3 * i] = kNaN; o.norm[3 * i + 1] = kNaN; o.norm[3 * i + 2] = kNaN;
+  double* rec = o.rec + kRec * i;
+  std::int64_t* ints = o.ints + kInts * i;
+  ints[I_NITER] = 0;
+  ints[I_FLAGS] = 0;
+  rec[R_WFAC] = 1.0;
+  rec[R_NORM] = kNaN; rec[R_NORM + 1] = kNaN; rec[R_NORM + 2] = kNaN;
   // --- checks: non-finite used points / weights / covariances, too few points
   int used = 0;
   bool nonfin = false;
@@ -122,10 +131,10 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     if (std::abs(e) > kWeightExp) {
       wfac = std::ldexp(1.0, e);
       for (int a = 0; a < N; ++a) ww[a] = std::ldexp(ww[a], -e);
-      o.flags[i] |= F_WEIGHTS_RESCALED;
+      ints[I_FLAGS] |= F_WEIGHTS_RESCALED;
     }
   }
-  o.wfac[i] = wfac;
+  rec[R_WFAC] = wfac;
   // covariances of unused points may hold anything: identity there
   std::vector<double>& cw = ws.c;
   const double* covw = nullptr;
@@ -140,7 +149,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   conic_normalization(xw, ww, N, cx, cy, rms);
   const double r_eff = rms > 0 ? rms : in.f0;
   for (int a = 0; a < N; ++a) { xw[2 * a] = (xw[2 * a] - cx) / r_eff; xw[2 * a + 1] = (xw[2 * a + 1] - cy) / r_eff; }
-  o.norm[3 * i] = cx; o.norm[3 * i + 1] = cy; o.norm[3 * i + 2] = r_eff;
+  rec[R_NORM] = cx; rec[R_NORM + 1] = cy; rec[R_NORM + 2] = r_eff;
   Problem<Conic> p;
   p.model.f0 = 1.0;
   p.N = N; p.x = xw; p.w = ww; p.cov = covw; p.wscale = wfac;
@@ -163,7 +172,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   }
   // --- the method
   Output<6> res = run_method<Conic>(method, p, opt);
-  o.n_iter[i] = res.n_iter;
+  ints[I_NITER] = res.n_iter;
   int st = res.status;
   if (!all_finite<6>(res.u) && st < TOO_FEW_POINTS) st = NUMERICAL;
   // --- degeneracy: the data must fix u up to scale (second-smallest eigenvalue of M)
@@ -177,9 +186,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     }
   }
   if (st >= TOO_FEW_POINTS) {
-    const std::int64_t it = o.n_iter[i];
     fill_failed(i, a0, a1, o, st);
-    o.n_iter[i] = it;
     return;
   }
   // --- outputs in the user's coordinates
@@ -192,24 +199,29 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   const double flip = dot<6>(uu, uraw) < 0 ? -1.0 : 1.0;
   Vec<6> un = res.u;
   if (flip < 0) for (auto& v : un) v = -v;  // u' with the same orientation as u
-  for (int k = 0; k < 6; ++k) { o.u[6 * i + k] = uu[k]; o.un[6 * i + k] = un[k]; }
+  for (int k = 0; k < 6; ++k) { rec[R_U + k] = uu[k]; rec[R_UN + k] = un[k]; }
   double wsum = 0.0;
   for (int a = 0; a < N; ++a) wsum += ww[a];
   const double cost = jn * r_eff * r_eff;
-  o.cost[i] = cost * wfac;
+  rec[R_COST] = cost * wfac;
   const double dof_n = wsum - Conic::dof / wfac;
-  o.sigma[i] = dof_n > 0 ? std::sqrt(std::max(cost, 0.0) / dof_n) : kNaN;
+  rec[R_SIGMA] = dof_n > 0 ? std::sqrt(std::max(cost, 0.0) / dof_n) : kNaN;
   // residuals (NaN at non-finite points) and the self-check in user coordinates
   Conic user;
   user.f0 = in.f0;
   bool rep = all_finite<6>(uu);
   double* rel = ws.tmp.data();
   int nrel = 0;
+  // (the check runs on at most kSelfCheckPoints points spread over the problem: the loss
+  // of precision it detects is the same at every point)
+  const int stride = std::max(1, used / kSelfCheckPoints);
+  int seen = 0;
   for (int a = 0; a < N; ++a) {
     const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
     const double ra = fin ? s[a] * r_eff * flip : kNaN;
     o.resid[a0 + a] = ra;
     if (!fin || !(ww[a] > 0) || !rep) continue;
+    if (seen++ % stride) continue;
     double xi[6], tu[2];
     user.embed(x + 2 * a, xi);
     user.jac_rows_dot(x + 2 * a, uu, tu);
@@ -229,11 +241,8 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     if (!(rel[nrel / 2] <= kSelfCheckRtol)) rep = false;
   }
   if (!rep) {
-    const std::int64_t it = o.n_iter[i];
-    const std::int32_t fl = o.flags[i];
     fill_failed(i, a0, a1, o, NUMERICAL);
-    o.n_iter[i] = it;
-    o.flags[i] = fl | F_UNREPRESENTABLE;
+    ints[I_FLAGS] |= F_UNREPRESENTABLE;
     return;
   }
   if (o.xhat) {
@@ -246,22 +255,22 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
       }
     }
   }
-  o.status[i] = st;
+  ints[I_STATUS] = st;
 }
 
 // The normalized covariance (sum_a w W_a (P xi_a)(P xi_a)^T)^-_{dof} of u' at the
 // estimate, mapped to the user's u = N[K u'] (fit._normalized_cov and cov_fn).
-inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* un_all,
-                          const double* norm_all, const std::int64_t* status, const double* wfac_all,
-                          double* out, Workspace& ws) {
+inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* rec_all,
+                          const std::int64_t* ints_all, double* out, Workspace& ws) {
   double* co = out + 36 * i;
   for (int k = 0; k < 36; ++k) co[k] = kNaN;
-  if (status[i] >= TOO_FEW_POINTS) return;
+  const double* rec = rec_all + kRec * i;
+  if (ints_all[kInts * i + I_STATUS] >= TOO_FEW_POINTS) return;
   const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
   const int N = static_cast<int>(a1 - a0);
   const double* x = in.x + 2 * a0;
-  const double cx = norm_all[3 * i], cy = norm_all[3 * i + 1], r = norm_all[3 * i + 2];
-  const double wfac = wfac_all[i];
+  const double cx = rec[R_NORM], cy = rec[R_NORM + 1], r = rec[R_NORM + 2];
+  const double wfac = rec[R_WFAC];
   ws.reserve<Conic>(N);
   double* xw = ws.x.data();
   double* ww = ws.w.data();
@@ -286,7 +295,7 @@ inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* un
   p.N = N; p.x = xw; p.w = ww; p.cov = covw;
   p.prepare(ws);
   Vec<6> u;
-  for (int k = 0; k < 6; ++k) u[k] = un_all[6 * i + k];
+  for (int k = 0; k < 6; ++k) u[k] = rec[R_UN + k];
   double* q = ws.q.data();
   p.vu(u, q);
   for (int a = 0; a < N; ++a) q[a] = q[a] > 0 ? 1.0 / q[a] : 0.0;

@@ -97,3 +97,162 @@ inline Mat<6> conic_similarity_matrix(double cx, double cy, double rms, double f
 }
 
 }  // namespace geomfit
+
+namespace geomfit {
+
+// Power sums of a conic problem with identity point covariances, in coordinates with
+// f0 = 1: mu(p, q) = sum_a w_a X_a^p Y_a^q (p + q <= D).  Every sum that LS, Taubin,
+// HyperLS and the FNS matrices need is a fixed linear combination of them
+// (xi_i = C_i X^a_i Y^b_i and V0[xi] = sum_k phi_k B_k with phi_k = X^a_k Y^b_k), so one
+// pass of (D+1)(D+2)/2 multiply-adds per point replaces the per-point 6 x 6 products.
+template <int D> struct PowerIndex {
+  static constexpr int count = (D + 1) * (D + 2) / 2;
+  int p[count], q[count];
+  constexpr PowerIndex() : p(), q() {
+    int k = 0;
+    for (int i = 0; i <= D; ++i)
+      for (int j = 0; j <= D - i; ++j) { p[k] = i; q[k] = j; ++k; }
+  }
+  // flat index of (i, j): rows of decreasing length D + 1 - i
+  static constexpr int at(int i, int j) { return i * (D + 1) - i * (i - 1) / 2 + j; }
+};
+
+// acc[k] += w X^p_k Y^q_k for one point
+template <int D> inline void add_powers(double X, double Y, double w, double* acc) {
+  double px[D + 1], py[D + 1];
+  px[0] = w; py[0] = 1.0;
+  for (int k = 1; k <= D; ++k) { px[k] = px[k - 1] * X; py[k] = py[k - 1] * Y; }
+  double* row = acc;
+  for (int i = 0; i <= D; ++i) {  // row i holds X^i Y^j, j = 0 .. D - i
+    const double wxi = px[i];
+    for (int j = 0; j <= D - i; ++j) row[j] += wxi * py[j];
+    row += D + 1 - i;
+  }
+}
+
+// M = sum w xi xi^T of a conic with identity covariances (f0 = 1) from power sums of degree 4
+inline Mat<6> conic_moment(const double* x, const double* w, int N) {
+  using I4 = PowerIndex<4>;
+  double s4[I4::count] = {};
+  for (int a = 0; a < N; ++a)
+    if (w[a] != 0.0) add_powers<4>(x[2 * a], x[2 * a + 1], w[a], s4);
+  static constexpr int a_[6] = {2, 1, 0, 1, 0, 0}, b_[6] = {0, 1, 2, 0, 1, 0};
+  static constexpr double c_[6] = {1, 2, 1, 2, 2, 1};
+  Mat<6> m;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) m[i * 6 + j] = c_[i] * c_[j] * s4[I4::at(a_[i] + a_[j], b_[i] + b_[j])];
+  return m;
+}
+
+struct ConicPowerSums {
+  static constexpr int a_[6] = {2, 1, 0, 1, 0, 0}, b_[6] = {0, 1, 2, 0, 1, 0};
+  static constexpr double c_[6] = {1, 2, 1, 2, 2, 1};
+  using Ix = PowerIndex<6>;
+  double acc[Ix::count];
+  double mu(int i, int j) const { return acc[Ix::at(i, j)]; }
+
+  ConicPowerSums(const double* x, const double* w, int N) {
+    for (auto& v : acc) v = 0.0;
+    for (int a = 0; a < N; ++a)
+      if (w[a] != 0.0) add_powers<6>(x[2 * a], x[2 * a + 1], w[a], acc);
+  }
+  // M = sum w xi xi^T
+  Mat<6> moment() const {
+    Mat<6> m;
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) m[i * 6 + j] = c_[i] * c_[j] * mu(a_[i] + a_[j], b_[i] + b_[j]);
+    return m;
+  }
+  // N_T = sum w V0[xi]  (phi_k has the exponents of xi_k)
+  Mat<6> vsum() const {
+    double s[6];
+    for (int k = 0; k < 6; ++k) s[k] = mu(a_[k], b_[k]);
+    return Conic::basis_sum(s);
+  }
+  // sum w xi
+  Vec<6> xsum() const {
+    Vec<6> v;
+    for (int i = 0; i < 6; ++i) v[i] = c_[i] * mu(a_[i], b_[i]);
+    return v;
+  }
+  // the O(1/N) terms of HyperLS for a symmetric m = M^-:
+  // sum w tr[m V0] xi xi^T + sum w (xi, m xi) V0 + 2 S[sum w V0 m xi xi^T]
+  Mat<6> hyper_correction(const Mat<6>& m) const {
+    static const std::array<Mat<6>, 6> B = [] {
+      std::array<Mat<6>, 6> out;
+      for (int k = 0; k < 6; ++k) {
+        double e[6] = {0, 0, 0, 0, 0, 0};
+        e[k] = 1.0;
+        out[k] = Conic::basis_sum(e);
+      }
+      return out;
+    }();
+    Mat<6> corr = zeros<6>();
+    // sum w tr[m V0_a] xi xi^T with tr[m V0_a] = sum_k phi_ak tr[m B_k]
+    for (int k = 0; k < 6; ++k) {
+      double ck = 0.0;
+      for (int t = 0; t < 36; ++t) ck += m[t] * B[k][t];
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j)
+          corr[i * 6 + j] += ck * c_[i] * c_[j] * mu(a_[i] + a_[j] + a_[k], b_[i] + b_[j] + b_[k]);
+    }
+    // sum w (xi, m xi) V0 = sum_k (sum_ij m_ij C_i C_j mu[..+k]) B_k
+    double s[6];
+    for (int k = 0; k < 6; ++k) {
+      double acc = 0.0;
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j)
+          acc += m[i * 6 + j] * c_[i] * c_[j] * mu(a_[i] + a_[j] + a_[k], b_[i] + b_[j] + b_[k]);
+      s[k] = acc;
+    }
+    const Mat<6> vq = Conic::basis_sum(s);
+    // cross_ij = sum_k sum_l (B_k m)_il C_l C_j mu[al_k + a_l + a_j][be_k + b_l + b_j]
+    Mat<6> cross = zeros<6>();
+    for (int k = 0; k < 6; ++k) {
+      const Mat<6> bm = matmul<6>(B[k], m);
+      for (int l = 0; l < 6; ++l)
+        for (int j = 0; j < 6; ++j) {
+          const double g = c_[l] * c_[j] * mu(a_[k] + a_[l] + a_[j], b_[k] + b_[l] + b_[j]);
+          for (int i = 0; i < 6; ++i) cross[i * 6 + j] += bm[i * 6 + l] * g;
+        }
+    }
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) corr[i * 6 + j] += vq[i * 6 + j] + cross[i * 6 + j] + cross[j * 6 + i];
+    return corr;
+  }
+};
+
+}  // namespace geomfit
+
+namespace geomfit {
+
+// The FNS matrices of a conic with identity covariances at u (f0 = 1), from one fused pass:
+// W_a = 1/(u, V0_a u), M = sum w W xi xi^T from the W-weighted power sums of degree 4, and
+// L = sum w W^2 (xi, u)^2 V0 from the weighted sums of phi (degree 2).
+inline void conic_fns_matrices(const double* x, const double* w, int N, const Vec<6>& u,
+                               Mat<6>& m, Mat<6>& l) {
+  using I4 = PowerIndex<4>;
+  using I2 = PowerIndex<2>;
+  double s4[I4::count] = {}, s2[I2::count] = {};
+  for (int a = 0; a < N; ++a) {
+    const double wa = w[a];
+    if (wa == 0.0) continue;
+    const double X = x[2 * a], Y = x[2 * a + 1];
+    const double t0 = 2 * (X * u[0] + Y * u[1] + u[3]), t1 = 2 * (X * u[1] + Y * u[2] + u[4]);
+    const double q = t0 * t0 + t1 * t1;
+    const double W = q > 0 ? 1.0 / q : 0.0;
+    const double r = X * (X * u[0] + 2 * Y * u[1] + 2 * u[3]) + Y * (Y * u[2] + 2 * u[4]) + u[5];
+    add_powers<4>(X, Y, wa * W, s4);
+    add_powers<2>(X, Y, wa * W * W * r * r, s2);
+  }
+  const int* a_ = ConicPowerSums::a_;
+  const int* b_ = ConicPowerSums::b_;
+  const double* c_ = ConicPowerSums::c_;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) m[i * 6 + j] = c_[i] * c_[j] * s4[I4::at(a_[i] + a_[j], b_[i] + b_[j])];
+  double ph[6];
+  for (int k = 0; k < 6; ++k) ph[k] = s2[I2::at(a_[k], b_[k])];
+  l = Conic::basis_sum(ph);
+}
+
+}  // namespace geomfit

@@ -5,9 +5,11 @@
 // problem once the workspace has grown to the largest problem.
 #pragma once
 
+#include <type_traits>
 #include <vector>
 
 #include "linalg.hpp"
+#include "model_conic.hpp"
 
 namespace geomfit {
 
@@ -48,9 +50,20 @@ template <class Model> struct Problem {
   mutable Vec<n> eig_w;
   mutable Mat<n> eig_v;
 
-  // M = sum_a w_a xi_a xi_a^T (cached)
+  // M = sum_a w_a xi_a xi_a^T (cached; a conic with identity covariances takes it from
+  // its power sums)
   const Mat<n>& moment0() const {
-    if (!has_m) { m_cache = moment(); has_m = true; }
+    if (!has_m) {
+      if constexpr (std::is_same_v<Model, Conic>) {
+        if (!cov && model.f0 == 1.0) {
+          m_cache = conic_moment(x, w, N);
+          has_m = true;
+          return m_cache;
+        }
+      }
+      m_cache = moment();
+      has_m = true;
+    }
     return m_cache;
   }
   // eigen-decomposition of moment0() (cached); false where it failed
@@ -200,12 +213,48 @@ template <class Model> struct Problem {
       }
     return s;
   }
+  // tr[m V0_a] for every point (identity covariance: sum_k phi_ak tr[m B_k], O(K) a point)
+  void trace_v0_all(const Mat<n>& m, double* out) const {
+    if (cov) { for (int a = 0; a < N; ++a) out[a] = trace_v0(a, m); return; }
+    double coef[Model::K];
+    for (int k = 0; k < Model::K; ++k) {
+      double e[Model::K] = {};
+      e[k] = 1.0;
+      const Mat<n> b = Model::basis_sum(e);
+      double s = 0.0;
+      for (int i = 0; i < n * n; ++i) s += m[i] * b[i];
+      coef[k] = s;
+    }
+    double ph[Model::K];
+    for (int a = 0; a < N; ++a) {
+      model.phi(x + a * d, ph);
+      double s = 0.0;
+      for (int k = 0; k < Model::K; ++k) s += ph[k] * coef[k];
+      out[a] = s;
+    }
+  }
   double residual(int a, const Vec<n>& u) const { return dot<n>(xi + a * n, u); }
 
   // Signed Sampson distances s_a (NaN-free: inf where q = 0 and r != 0) and
   // J = sum_a w_a s_a^2.  s may be nullptr.
   double sampson(const Vec<n>& u, double* s) const {
     double j = 0.0;
+    if constexpr (std::is_same_v<Model, Conic>) {
+      if (!cov) {
+        const double f = model.f0;
+        for (int a = 0; a < N; ++a) {
+          const double X = x[2 * a], Y = x[2 * a + 1];
+          const double t0 = 2 * (X * u[0] + Y * u[1] + f * u[3]);
+          const double t1 = 2 * (X * u[1] + Y * u[2] + f * u[4]);
+          const double q = t0 * t0 + t1 * t1;
+          const double r = residual(a, u);
+          const double sa = q > 0 ? r / std::sqrt(q) : (r == 0.0 ? 0.0 : kInf);
+          if (s) s[a] = sa;
+          if (w[a] > 0) j += w[a] * sa * sa;
+        }
+        return j;
+      }
+    }
     double ty[d];
     for (int a = 0; a < N; ++a) {
       const double r = residual(a, u);
@@ -228,6 +277,9 @@ template <class Model> struct Problem {
 
   // FNS matrices at u: M = sum w W xi xi^T, L = sum w W^2 r^2 V0 (X = M - L)
   void fns_matrices(const Vec<n>& u, Mat<n>& m, Mat<n>& l) const {
+    if constexpr (std::is_same_v<Model, Conic>) {
+      if (!cov && model.f0 == 1.0) { conic_fns_matrices(x, w, N, u, m, l); return; }
+    }
     double* wt = ws->q.data();
     double* c2 = ws->r.data();
     double ty[d];

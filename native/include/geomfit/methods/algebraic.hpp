@@ -2,6 +2,9 @@
 // N u = mu M u with M = sum_a w_a xi_a xi_a^T for the largest |mu|.
 #pragma once
 
+#include <type_traits>
+
+#include "../model_conic.hpp"
 #include "common.hpp"
 
 namespace geomfit {
@@ -46,30 +49,55 @@ bool hyper_ls_matrix(const Problem<Model>& p, const Vec<Model::n>& wm, const Mat
   Mat<n> mm;
   bool ok = pinv_drop_smallest<n>(wm, vm, mm);
   if (!ok) mm = zeros<n>();
+  if constexpr (std::is_same_v<Model, Conic>) {
+    if (!p.cov && p.model.f0 == 1.0) {  // the power-sum form (model_conic.hpp)
+      const ConicPowerSums ps(p.x, p.w, p.N);
+      Mat<n> main = ps.vsum();
+      const Vec<n> xw = ps.xsum();
+      const Vec<n> e = Model::second_order(nullptr);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) main[i * n + j] += xw[i] * e[j] + xw[j] * e[i];
+      nh = count_scaled<n>(main, ps.hyper_correction(mm), p.wscale);
+      symmetrize<n>(nh);
+      return ok;
+    }
+  }
   Mat<n> nt = p.vsum();
   Mat<n> xe = zeros<n>(), cross = zeros<n>();
   double* tr = p.ws->r.data();  // tr[M^- V0_a]
   double* qa = p.ws->s.data();  // (xi_a, M^- xi_a)
+  p.trace_v0_all(mm, tr);
+  Vec<n> xw{};  // sum_a w_a xi_a (for the constant e of identity covariances)
+  xw.fill(0.0);
   for (int a = 0; a < p.N; ++a) {
     const double wa = p.w[a];
     const double* z = p.xi + a * n;
-    const Vec<n> e = Model::second_order(p.cov ? p.cov + a * d * d : nullptr);
     Vec<n> y;  // M^- xi_a
     for (int i = 0; i < n; ++i) {
       double s = 0.0;
       for (int j = 0; j < n; ++j) s += mm[i * n + j] * z[j];
       y[i] = s;
     }
-    tr[a] = p.trace_v0(a, mm);
     qa[a] = dot<n>(z, y);
     if (wa == 0.0) continue;
     double h[n];
     p.vapply(a, y, h);
+    for (int i = 0; i < n; ++i) {
+      const double wh = wa * h[i];
+      for (int j = 0; j < n; ++j) cross[i * n + j] += wh * z[j];
+    }
+    if (p.cov) {
+      const Vec<n> e = Model::second_order(p.cov + a * d * d);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) xe[i * n + j] += wa * z[i] * e[j];
+    } else {
+      for (int i = 0; i < n; ++i) xw[i] += wa * z[i];
+    }
+  }
+  if (!p.cov) {
+    const Vec<n> e = Model::second_order(nullptr);
     for (int i = 0; i < n; ++i)
-      for (int j = 0; j < n; ++j) {
-        xe[i * n + j] += wa * z[i] * e[j];
-        cross[i * n + j] += wa * h[i] * z[j];
-      }
+      for (int j = 0; j < n; ++j) xe[i * n + j] = xw[i] * e[j];
   }
   Mat<n> main = nt, corr;
   const Mat<n> m_t = p.moment(tr), v_q = p.vsum(qa);
