@@ -82,9 +82,11 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
       fit_one_conic(i, in, out, method, opt, ws);
     });
   }
+  std::int64_t n_not_ok = 0;
+  for (std::size_t i = 0; i < p; ++i) n_not_ok += ints.data[kInts * i + I_STATUS] != OK;
   return nb::make_tuple(to_numpy(rec, {p, static_cast<std::size_t>(kRec)}),
                         to_numpy(ints, {p, static_cast<std::size_t>(kInts)}), to_numpy(resid, {t}),
-                        want_xhat ? nb::cast(to_numpy(*xhat, {t, 2})) : nb::none());
+                        want_xhat ? nb::cast(to_numpy(*xhat, {t, 2})) : nb::none(), n_not_ok);
 }
 
 static nb::ndarray<nb::numpy, double> conic_cov(

@@ -381,13 +381,14 @@ def test_errors_are_raised_before_any_work(monkeypatch):
 
     monkeypatch.setattr(fit_module, "build_problem", spy)
     native = sys.modules["geomfit._native"]
-    orig_core = native.core
+    real = native.core()
 
-    def spy_core():
-        calls.append(2)
-        return orig_core()
+    class SpyCore:  # the compiled module, with its calls recorded
+        def __getattr__(self, name):
+            calls.append(2)
+            return getattr(real, name)
 
-    monkeypatch.setattr(native, "core", spy_core)
+    monkeypatch.setattr(native, "_core", SpyCore())
     g = good_points(seed=14)
     quiet_fit(g, "fns", backend="numpy")
     assert calls == [1]  # the spy is in the path (generic)

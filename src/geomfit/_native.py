@@ -11,6 +11,7 @@ The extension is imported on first use, so ``import geomfit`` stays cheap.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 
@@ -38,6 +39,7 @@ _KERNEL_OPTIONS = {
     "pgn": ("init", "safeguard"),
     "guaranteed_ellipse": ("starts",),
 }
+_NATIVE_SET = frozenset(NATIVE_METHODS)
 _INIT = {"taubin": 0, "hyper_ls": 1}
 _INNER = {"fns": 0, "heiv": 1, "pgn": 2}
 _STARTS = {"best": 0, "all": 1}
@@ -85,8 +87,10 @@ def check_threads(n_threads) -> int:
 
 def has_kernel(model, method: str, options: dict, normalize_data) -> bool:
     """Whether ``fit(model, ..., method, **options)`` can run on a native kernel."""
-    if type(model) is not _conic_model_type() or method not in NATIVE_METHODS:
+    if type(model) is not (_CONIC or _conic_model_type()) or method not in _NATIVE_SET:
         return False
+    if not options and normalize_data is None:
+        return True
     if normalize_data is not None:  # an explicit choice of coordinates: the generic path
         return False
     allowed = _KERNEL_OPTIONS.get(method, ())
@@ -165,22 +169,49 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     off = _offsets(p, npts)
     f0 = float(model.f0)
     want_xhat = method == "ml"
-    c = core()
-    rec, ints, resid, xhat = c.fit_conic(
-        xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter,
-        _INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
-        bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
-        _STARTS.get(options.get("starts", "best"), 0), want_xhat, n_threads,
+    c = _core or core()
+    if options:
+        opts = (_INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
+                bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
+                _STARTS.get(options.get("starts", "best"), 0))
+    else:
+        opts = _DEFAULT_OPTS
+    rec, ints, resid, xhat, n_not_ok = c.fit_conic(
+        xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat, n_threads,
     )
-    res = NativeConicFit._fast(method=method, model=model)
-    d = res.__dict__
-    d["_raw"] = (rec, ints, resid, xhat, bshape, npts, x, wf, cf)
-    d["_cov_fn"] = res._native_cov
-    d["_core_args"] = (xf, off, wf, cf, f0, n_threads)
+    res = object.__new__(NativeConicFit)
+    res.__dict__.update(
+        method=method, model=model, _n_not_ok=n_not_ok,
+        _raw=(rec, ints, resid, xhat, bshape, npts, x, wf, cf),
+        _core_args=(xf, off, wf, cf, f0, n_threads),
+    )
+    res.__dict__["_cov_fn"] = res._native_cov
     return res
 
 
-#: fields of NativeConicFit read from the kernel's packed outputs: (array, columns)
+_DEFAULT_OPTS = (0, False, True, 0, 0)
+
+
+def ellipse_check(res):
+    """For :func:`geomfit.fit_ellipse`: where ``res`` is a native result in which every
+    usable fit is a real ellipse, the ``ellipse_fallback`` mask (all False); else None."""
+    raw = res.__dict__.get("_raw")
+    if raw is None:
+        return None
+    rec, ints, bshape = raw[0], raw[1], raw[4]
+    if rec.shape[0] == 1:
+        st, kind = int(ints[0, 0]), rec[0, 23]
+        if st <= 1 and kind != 0.0:
+            return None
+        return np.zeros(bshape, dtype=bool)
+    usable = ints[:, 0] <= 1
+    if np.any(usable & (rec[:, 23] != 0.0)):
+        return None
+    return np.zeros(bshape, dtype=bool)
+
+
+#: fields of NativeConicFit read from the kernel's packed outputs (columns of ``rec`` and
+#: ``ints``: native/include/geomfit/conic_fit.hpp, RecCol and IntCol)
 _REC = {"u": slice(0, 6), "cost": 15, "sigma": 16}
 _INTS = {"status": 0, "n_iter": 1}
 
@@ -189,6 +220,14 @@ class NativeConicFit(ConicFit):
     """A :class:`~geomfit.ConicFit` from a native kernel: its fields are views of the
     kernel's packed outputs, made on first access (a single fit is a few microseconds;
     building a dozen arrays it may never read would double that)."""
+
+    @cached_property
+    def ellipse(self):
+        """Centre, semi-axes, angle and type, computed by the kernel from the fit in
+        normalized coordinates and the similarity (see :attr:`ConicFit.ellipse`)."""
+        if "_raw" not in self.__dict__:  # (made by dataclasses.replace: fields given)
+            return ConicFit.ellipse.func(self)
+        return self.__getattr__("ellipse")
 
     def __getattr__(self, name):
         raw = self.__dict__.get("_raw")
@@ -202,9 +241,24 @@ class NativeConicFit(ConicFit):
             val = ints[:, _INTS[name]].reshape(bshape)
         elif name == "residuals":
             val = resid.reshape(bshape + (npts,))
+        elif name == "ellipse":
+            from .result import Ellipse
+
+            val = Ellipse(
+                center=rec[:, 18:20].reshape(bshape + (2,)),
+                semi_axes=rec[:, 20:22].reshape(bshape + (2,)),
+                angle=rec[:, 22].reshape(bshape),
+                conic_type=rec[:, 23].astype(np.int64).reshape(bshape),
+            )
         elif name == "_extra":
             val = {"u_norm": rec[:, 6:12].reshape(bshape + (6,)),
                    "norm": rec[:, 12:15].reshape(bshape + (3,))}
+            more = self.__dict__.get("_extra_more")
+            if more is not None:  # fit_ellipse's entries (ellipse_check)
+                val.update(more)
+                val["unrestricted_u"] = self.u
+                ok = np.asarray(self.ok)
+                val["unrestricted_type"] = np.where(ok, self.ellipse.conic_type, 5)
             flags = ints[:, 2]
             if flags.any():
                 val["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)

@@ -77,6 +77,8 @@ def _rows_finite(x: np.ndarray) -> np.ndarray:
 
 
 def _handle_errors(res: FitResult, errors: str) -> None:
+    if res.__dict__.get("_n_not_ok") == 0:  # a native result that says all OK
+        return
     st = res.status
     if not (st.item() if st.ndim == 0 else st.any()):  # all OK (status 0): nothing to do
         return
@@ -184,6 +186,14 @@ def fit(
     -------
     FitResult (ConicFit for a conic model)
     """
+    return _fit(model, data, method, weights, cov, tol, max_iter, u0, errors, normalize_data,
+                hyperaccurate, backend, n_threads, options)
+
+
+def _fit(model, data, method, weights, cov, tol, max_iter, u0, errors, normalize_data,
+         hyperaccurate, backend, n_threads, options) -> FitResult:
+    """:func:`fit` with its keyword arguments as positions (the per-call overhead of a
+    single fit matters)."""
     spec = get_method(method)
     if hyperaccurate:
         from .corrections import HYPERACCURATE_METHODS
@@ -209,7 +219,8 @@ def fit(
     nthr = _native.check_threads(n_threads)
     if backend != "numpy":
         if _native.has_kernel(model, spec.name, options, normalize_data):
-            data, weights = _pad_if_ragged(data, weights, cov, model.point_dim)
+            if type(data) is not np.ndarray:
+                data, weights = _pad_if_ragged(data, weights, cov, model.point_dim)
             res = _native.fit_conic_native(
                 model, data, spec.name, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
                 u0=u0, options=options, n_threads=nthr,
@@ -630,10 +641,14 @@ def fit_conic(
             points, method, f0=f0, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
             errors=errors, backend=backend, n_threads=n_threads, **options,
         )
-    return fit(
-        _conic_model(f0), points, method, weights=weights, cov=cov, tol=tol,
-        max_iter=max_iter, errors=errors, backend=backend, n_threads=n_threads, **options,
-    )
+    if options:  # (fit's own keywords, passed through)
+        u0 = options.pop("u0", None)
+        norm = options.pop("normalize_data", None)
+        hyper = options.pop("hyperaccurate", False)
+    else:
+        u0, norm, hyper = None, None, False
+    return _fit(_conic_model(f0), points, method, weights, cov, tol, max_iter, u0, errors,
+                norm, hyper, backend, n_threads, options)
 
 
 _MODELS: dict = {}
@@ -713,21 +728,41 @@ def fit_ellipse(
     >>> bool(f.ellipse.is_ellipse), bool(f.ellipse_fallback)
     (True, True)
     """
-    from dataclasses import replace
-
-    from .models.conic import ConicType
-
     if fallback is not None and fallback not in ELLIPSE_METHODS:
         raise InvalidParameterError(
             f"fallback must be one of {ELLIPSE_METHODS} or None, got {fallback!r}"
         )
     check_errors_mode(errors)
     model = _conic_model(f0)
-    points, weights = _pad_if_ragged(points, weights, cov, 2)
-    res = fit(
-        model, points, method, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
-        errors="nan", backend=backend, n_threads=n_threads, **options,
-    )
+    if type(points) is not np.ndarray:
+        points, weights = _pad_if_ragged(points, weights, cov, 2)
+    if options:  # (fit's own keywords, passed through)
+        u0 = options.pop("u0", None)
+        norm = options.pop("normalize_data", None)
+        hyper = options.pop("hyperaccurate", False)
+    else:
+        u0, norm, hyper = None, None, False
+    res = _fit(model, points, method, weights, cov, tol, max_iter, u0, "nan", norm, hyper,
+               backend, n_threads, options)
+    fast = _native.ellipse_check(res)
+    if fast is not None:  # a native result of ellipses only (the common case): no copies
+        out = object.__new__(type(res))
+        out.__dict__.update(res.__dict__)
+        out.__dict__["_extra_more"] = {"ellipse_fallback": fast, "fallback_method": fallback}
+        out.__dict__.pop("_extra", None)
+        _handle_errors(out, errors)
+        return out
+    return _fit_ellipse_fallback(res, model, points, weights, cov, tol, max_iter, errors,
+                                 fallback, backend, n_threads)
+
+
+def _fit_ellipse_fallback(res, model, points, weights, cov, tol, max_iter, errors, fallback,
+                          backend, n_threads) -> ConicFit:
+    """The rest of :func:`fit_ellipse`: refit the problems whose conic is not an ellipse."""
+    from dataclasses import replace
+
+    from .models.conic import ConicType
+
     bshape = res.status.shape
     # (the type judged in the fit's normalized coordinates: ConicFit.ellipse)
     kind = res.ellipse.conic_type
@@ -741,9 +776,9 @@ def fit_ellipse(
         unrestricted_type=np.where(ok, kind, int(ConicType.INVALID)),
     )
     if not need.any():  # the common case: nothing to replace, the covariance stays lazy
-        out = replace(res, _extra=extra)
-        if "ellipse" in res.__dict__:
-            out.__dict__["ellipse"] = res.ellipse
+        out = object.__new__(type(res))
+        out.__dict__.update(res.__dict__)
+        out.__dict__["_extra"] = extra
         _handle_errors(out, errors)
         return out
     u, status = res.u.copy(), res.status.copy()

@@ -25,12 +25,18 @@ inline int resolve_threads(int requested, std::int64_t n_problems, std::int64_t 
   return std::max(t, 1);
 }
 
+//: points per problem up to which the calling thread keeps its workspace between calls
+constexpr std::size_t kKeepWorkspacePoints = 1 << 16;
+
 // body(problem_index, workspace)
 template <class Body>
 void parallel_for(std::int64_t n_problems, int n_threads, Body&& body) {
   if (n_threads <= 1 || n_problems <= 1) {
-    Workspace ws;
+    // the calling thread keeps its workspace between calls: a single small fit would
+    // otherwise spend microseconds allocating it
+    static thread_local Workspace ws;
     for (std::int64_t i = 0; i < n_problems; ++i) body(i, ws);
+    if (ws.x.size() > kKeepWorkspacePoints * 2) ws = Workspace();  // do not hoard memory
     return;
   }
   std::atomic<std::int64_t> next{0};

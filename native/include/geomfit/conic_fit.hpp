@@ -40,11 +40,14 @@ struct ConicInput {
 // of a single fit is dominated by array creation otherwise):
 //   rec (P, kRec) float64: u (user coordinates, canonical sign) | u' (normalized, f0 = 1,
 //       signed like u) | centroid cx, cy and RMS radius | J (pixels^2, user weight units) |
-//       sigma | wfac (the power of two the weights were divided by, 1 if none)
+//       sigma | wfac (the power of two the weights were divided by, 1 if none) |
+//       the ellipse: centre cx, cy, semi-axes a >= b, angle, ConicType code (computed from
+//       u' and the similarity, accurate far from the origin)
 //   ints (P, kInts) int64: status | n_iter | flags (ResultFlags)
 //   resid (T,) signed Sampson distances in pixels (NaN at non-finite points)
-constexpr int kRec = 18, kInts = 3;
-enum RecCol : int { R_U = 0, R_UN = 6, R_NORM = 12, R_COST = 15, R_SIGMA = 16, R_WFAC = 17 };
+constexpr int kRec = 24, kInts = 3;
+enum RecCol : int { R_U = 0, R_UN = 6, R_NORM = 12, R_COST = 15, R_SIGMA = 16, R_WFAC = 17,
+                    R_ELL = 18, R_TYPE = 23 };
 enum IntCol : int { I_STATUS = 0, I_NITER = 1, I_FLAGS = 2 };
 
 struct ConicOutput {
@@ -61,24 +64,36 @@ inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const 
   o.ints[kInts * i + I_STATUS] = status;
   r[R_COST] = kNaN;
   r[R_SIGMA] = kNaN;
+  for (int k = 0; k < 5; ++k) r[R_ELL + k] = kNaN;
+  r[R_TYPE] = CT_INVALID;
   for (std::int64_t a = a0; a < a1; ++a) o.resid[a] = kNaN;
   if (o.xhat) for (std::int64_t a = a0; a < a1; ++a) { o.xhat[2 * a] = kNaN; o.xhat[2 * a + 1] = kNaN; }
 }
 
 // similarity normalization: weighted centroid and RMS radius (computed on d / max|d| so
 // that squaring neither overflows nor underflows); models/conic.py similarity_normalize
-inline void conic_normalization(const double* x, const double* w, int N, double& cx, double& cy,
-                                double& rms) {
-  double ws = 0.0, sx = 0.0, sy = 0.0;
-  for (int a = 0; a < N; ++a) { ws += w[a]; sx += w[a] * x[2 * a]; sy += w[a] * x[2 * a + 1]; }
-  const double wss = ws > 0 ? ws : 1.0;
-  cx = sx / wss; cy = sy / wss;
-  double dmax = 0.0;
-  for (int a = 0; a < N; ++a)
-    if (w[a] > 0) dmax = std::max(dmax, std::max(std::fabs(x[2 * a] - cx), std::fabs(x[2 * a + 1] - cy)));
-  const double dm = dmax > 0 ? dmax : 1.0;
-  double r2 = 0.0;
+// similarity normalization: weighted centroid and RMS radius (models/conic.py
+// similarity_normalize); `sw, sx, sy`: the sums of w, w x, w y (the centroid is the same
+// with weights rescaled by a power of two).  The squares are summed directly when the
+// spread is moderate, else on d / max|d| so that they neither overflow nor underflow.
+inline void conic_normalization(const double* x, const double* w, int N, double sw, double sx,
+                                double sy, double& cx, double& cy, double& rms) {
+  const double sws = sw > 0 ? sw : 1.0;
+  cx = sx / sws; cy = sy / sws;
+  double dmax = 0.0, r2 = 0.0, wsum = 0.0;
   for (int a = 0; a < N; ++a) {
+    if (!(w[a] > 0)) continue;
+    const double dx = x[2 * a] - cx, dy = x[2 * a + 1] - cy;
+    dmax = std::max(dmax, std::max(std::fabs(dx), std::fabs(dy)));
+    r2 += w[a] * (dx * dx + dy * dy);
+    wsum += w[a];
+  }
+  const double wss = wsum > 0 ? wsum : 1.0;
+  if (dmax > 1e-140 && dmax < 1e140 && std::isfinite(r2)) { rms = std::sqrt(r2 / wss); return; }
+  const double dm = dmax > 0 ? dmax : 1.0;
+  r2 = 0.0;
+  for (int a = 0; a < N; ++a) {
+    if (!(w[a] > 0)) continue;
     const double dx = (x[2 * a] - cx) / dm, dy = (x[2 * a + 1] - cy) / dm;
     r2 += w[a] * (dx * dx + dy * dy);
   }
@@ -98,31 +113,31 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   ints[I_FLAGS] = 0;
   rec[R_WFAC] = 1.0;
   rec[R_NORM] = kNaN; rec[R_NORM + 1] = kNaN; rec[R_NORM + 2] = kNaN;
-  // --- checks: non-finite used points / weights / covariances, too few points
-  int used = 0;
-  bool nonfin = false;
-  for (int a = 0; a < N; ++a) {
-    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
-    const double wa = w ? w[a] : 1.0;
-    if (!std::isfinite(wa)) nonfin = true;
-    const bool use = wa > 0;
-    if (use) ++used;
-    if (use && !fin) nonfin = true;
-    if (use && cov) for (int k = 0; k < 4; ++k) if (!std::isfinite(cov[4 * a + k])) nonfin = true;
-  }
-  if (nonfin) return fill_failed(i, a0, a1, o, NON_FINITE);
-  if (used < Conic::min_points) return fill_failed(i, a0, a1, o, TOO_FEW_POINTS);
+  // --- checks (non-finite used points / weights / covariances, too few points) fused
+  // with the copy into the workspace and the sums of the centroid
   ws.reserve<Conic>(N);
   double* xw = ws.x.data();
   double* ww = ws.w.data();
-  double wmax = 0.0;
+  int used = 0;
+  bool nonfin = false;
+  double wmax = 0.0, sw = 0.0, sx = 0.0, sy = 0.0;
   for (int a = 0; a < N; ++a) {
-    ww[a] = w ? (std::isfinite(w[a]) ? w[a] : 0.0) : 1.0;
-    wmax = std::max(wmax, ww[a]);
-    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
-    xw[2 * a] = fin ? x[2 * a] : 0.0;
-    xw[2 * a + 1] = fin ? x[2 * a + 1] : 0.0;
+    const double xa = x[2 * a], ya = x[2 * a + 1];
+    const bool fin = std::isfinite(xa) && std::isfinite(ya);
+    double wa = w ? w[a] : 1.0;
+    if (!std::isfinite(wa)) { nonfin = true; wa = 0.0; }
+    const bool use = wa > 0;
+    used += use;
+    if (use && !fin) nonfin = true;
+    if (use && cov) for (int k = 0; k < 4; ++k) if (!std::isfinite(cov[4 * a + k])) nonfin = true;
+    ww[a] = wa;
+    wmax = std::max(wmax, wa);
+    xw[2 * a] = fin ? xa : 0.0;
+    xw[2 * a + 1] = fin ? ya : 0.0;
+    if (use && fin) { sw += wa; sx += wa * xa; sy += wa * ya; }
   }
+  if (nonfin) return fill_failed(i, a0, a1, o, NON_FINITE);
+  if (used < Conic::min_points) return fill_failed(i, a0, a1, o, TOO_FEW_POINTS);
   double wfac = 1.0;
   if (wmax > 0) {
     int e = 0;
@@ -130,7 +145,11 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     e -= 1;  // wmax = m 2^e, m in [1, 2)
     if (std::abs(e) > kWeightExp) {
       wfac = std::ldexp(1.0, e);
-      for (int a = 0; a < N; ++a) ww[a] = std::ldexp(ww[a], -e);
+      sw = sx = sy = 0.0;
+      for (int a = 0; a < N; ++a) {
+        ww[a] = std::ldexp(ww[a], -e);
+        sw += ww[a]; sx += ww[a] * xw[2 * a]; sy += ww[a] * xw[2 * a + 1];
+      }
       ints[I_FLAGS] |= F_WEIGHTS_RESCALED;
     }
   }
@@ -146,9 +165,10 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   }
   // --- normalization: x' = (x - c) / rms, f0 = 1
   double cx, cy, rms;
-  conic_normalization(xw, ww, N, cx, cy, rms);
+  conic_normalization(xw, ww, N, sw, sx, sy, cx, cy, rms);
   const double r_eff = rms > 0 ? rms : in.f0;
-  for (int a = 0; a < N; ++a) { xw[2 * a] = (xw[2 * a] - cx) / r_eff; xw[2 * a + 1] = (xw[2 * a + 1] - cy) / r_eff; }
+  const double ir = 1.0 / r_eff;
+  for (int a = 0; a < N; ++a) { xw[2 * a] = (xw[2 * a] - cx) * ir; xw[2 * a + 1] = (xw[2 * a + 1] - cy) * ir; }
   rec[R_NORM] = cx; rec[R_NORM + 1] = cy; rec[R_NORM + 2] = r_eff;
   Problem<Conic> p;
   p.model.f0 = 1.0;
@@ -200,6 +220,15 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   Vec<6> un = res.u;
   if (flip < 0) for (auto& v : un) v = -v;  // u' with the same orientation as u
   for (int k = 0; k < 6; ++k) { rec[R_U + k] = uu[k]; rec[R_UN + k] = un[k]; }
+  {
+    double ell[5];
+    rec[R_TYPE] = conic_to_ellipse(un, ell);
+    rec[R_ELL] = cx + r_eff * ell[0];
+    rec[R_ELL + 1] = cy + r_eff * ell[1];
+    rec[R_ELL + 2] = r_eff * ell[2];
+    rec[R_ELL + 3] = r_eff * ell[3];
+    rec[R_ELL + 4] = ell[4];
+  }
   double wsum = 0.0;
   for (int a = 0; a < N; ++a) wsum += ww[a];
   const double cost = jn * r_eff * r_eff;

@@ -256,3 +256,57 @@ inline void conic_fns_matrices(const double* x, const double* w, int N, const Ve
 }
 
 }  // namespace geomfit
+
+namespace geomfit {
+
+// ConicType codes (models/conic.py)
+enum ConicTypeCode : int { CT_ELLIPSE = 0, CT_HYPERBOLA = 1, CT_PARABOLA = 2, CT_IMAGINARY = 3,
+                           CT_DEGENERATE = 4, CT_INVALID = 5 };
+
+// models/conic.py conic_type: scale-free tests of det Q and det C (rtol 1e-10)
+inline int conic_type(Vec<6> u) {
+  if (!all_finite<6>(u) || !normalize<6>(u)) return CT_INVALID;
+  const double a = u[0], b = u[1], c = u[2], d = u[3], e = u[4], f = u[5];
+  const double detq = a * c - b * b;
+  const double qn = a * a + 2 * b * b + c * c;
+  const double detc = a * (c * f - e * e) - b * (b * f - d * e) + d * (b * e - c * d);
+  const double terms = std::fabs(a * c * f) + std::fabs(a * e * e) + std::fabs(b * b * f) +
+                       2 * std::fabs(b * d * e) + std::fabs(c * d * d);
+  const double rtol = 1e-10;
+  if (std::fabs(detc) <= rtol * terms) return CT_DEGENERATE;
+  if (std::fabs(detq) <= rtol * qn) return CT_PARABOLA;
+  if (detq < 0) return CT_HYPERBOLA;
+  return detc * (a + c) < 0 ? CT_ELLIPSE : CT_IMAGINARY;
+}
+
+// models/conic.py conic_to_ellipse for f0 = 1: centre (also of a hyperbola), semi-axes
+// a >= b and the major axis' angle in (-pi/2, pi/2] of a real ellipse (NaN otherwise)
+inline int conic_to_ellipse(const Vec<6>& u, double out[5]) {
+  const int kind = conic_type(u);
+  for (int k = 0; k < 5; ++k) out[k] = kNaN;
+  if (kind != CT_ELLIPSE && kind != CT_HYPERBOLA) return kind;
+  const double a = u[0], b = u[1], c = u[2], d = u[3], e = u[4], f = u[5];
+  const double detq = a * c - b * b;
+  const double cx = (-c * d + b * e) / detq, cy = (b * d - a * e) / detq;
+  out[0] = cx; out[1] = cy;
+  if (kind != CT_ELLIPSE) return kind;
+  double cprime = f + d * cx + e * cy;
+  const double half_tr = 0.5 * (a + c);
+  const double rad = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  double lam_big = half_tr + rad, lam_small = half_tr - rad;
+  const double sgn = half_tr < 0 ? -1.0 : 1.0;
+  if (sgn < 0) { const double t = lam_big; lam_big = -lam_small; lam_small = -t; }
+  cprime *= sgn;
+  const double theta_big = 0.5 * std::atan2(2 * b * sgn, (a - c) * sgn);
+  out[2] = std::sqrt(-cprime / lam_small);
+  out[3] = std::sqrt(-cprime / lam_big);
+  const double pi = 3.14159265358979323846;
+  double t = std::fmod(theta_big + pi / 2 + pi / 2, pi);
+  if (t < 0) t += pi;
+  t -= pi / 2;
+  if (t <= -pi / 2 + 1e-15) t += pi;
+  out[4] = t;
+  return kind;
+}
+
+}  // namespace geomfit

@@ -113,6 +113,9 @@ def register(**kwargs) -> Callable:
 
 def get_method(name: str) -> MethodSpec:
     """Look a method up, raising :class:`InvalidParameterError` listing the valid names."""
+    spec = _REGISTRY._d.get(name) if type(name) is str else None
+    if spec is not None:
+        return spec
     from ..errors import InvalidParameterError
 
     if not isinstance(name, str):
