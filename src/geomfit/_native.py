@@ -292,6 +292,47 @@ class NativeConicFit(ConicFit):
         self.__dict__.update(state)
 
 
+_QUICK_ERRORS = frozenset(("raise", "warn", "nan"))
+
+
+def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
+    """The fast lane of :func:`geomfit.fit_conic` for its commonest call (a float64 array,
+    no weights, covariances or options): every check the full path makes, in a few
+    comparisons; None where the call needs the full path (which then checks everything
+    and raises what it must)."""
+    if (method not in _NATIVE_SET or errors not in _QUICK_ERRORS or type(tol) is not float
+            or type(max_iter) is not int or not (0.0 < tol < math.inf) or max_iter < 1
+            or points.dtype != np.float64 or points.ndim < 2 or points.shape[-1] != 2
+            or not points.flags.c_contiguous):
+        return None
+    if n_threads is None:
+        nthr = 0
+    elif type(n_threads) is int and n_threads >= 1:
+        nthr = n_threads
+    else:
+        return None
+    bshape = points.shape[:-2]
+    npts = points.shape[-2]
+    p = math.prod(bshape) if bshape else 1
+    xf = points.reshape(p * npts, 2)
+    off = _offsets(p, npts)
+    f0 = model.f0
+    want_xhat = method == "ml"
+    rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
+        xf, off, None, None, None, _METHOD_IDS[method], f0, tol, max_iter, 0, False, True, 0,
+        0, want_xhat, nthr,
+    )
+    res = object.__new__(NativeConicFit)
+    d = res.__dict__
+    d["method"] = method
+    d["model"] = model
+    d["_n_not_ok"] = n_not_ok
+    d["_raw"] = (rec, ints, resid, xhat, bshape, npts, points, None, None)
+    d["_core_args"] = (xf, off, None, None, f0, nthr)
+    d["_cov_fn"] = res._native_cov
+    return res
+
+
 def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:
     """``sum_a w_a (x_a - x_hat_a)^T V0[x_a]^-1 (x_a - x_hat_a)`` (pixels^2)."""
     dx = x - xh

@@ -636,6 +636,13 @@ def fit_conic(
         ...
     geomfit.errors.DegenerateInputError: fns: too few points (with non-zero weight) for the model
     """
+    if (not options and not ellipse and weights is None and cov is None and backend != "numpy"
+            and type(points) is np.ndarray and type(f0) is float):
+        res = _native.quick_conic(points, method, _conic_model(f0), tol, max_iter, errors, n_threads)
+        if res is not None:
+            if res._n_not_ok:
+                _handle_errors(res, errors)
+            return res
     if ellipse:
         return fit_ellipse(
             points, method, f0=f0, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
@@ -742,8 +749,13 @@ def fit_ellipse(
         hyper = options.pop("hyperaccurate", False)
     else:
         u0, norm, hyper = None, None, False
-    res = _fit(model, points, method, weights, cov, tol, max_iter, u0, "nan", norm, hyper,
-               backend, n_threads, options)
+    res = None
+    if (not options and weights is None and cov is None and backend != "numpy"
+            and type(points) is np.ndarray):
+        res = _native.quick_conic(points, method, model, tol, max_iter, "nan", n_threads)
+    if res is None:
+        res = _fit(model, points, method, weights, cov, tol, max_iter, u0, "nan", norm, hyper,
+                   backend, n_threads, options)
     fast = _native.ellipse_check(res)
     if fast is not None:  # a native result of ellipses only (the common case): no copies
         out = object.__new__(type(res))

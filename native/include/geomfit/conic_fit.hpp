@@ -173,7 +173,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   Problem<Conic> p;
   p.model.f0 = 1.0;
   p.N = N; p.x = xw; p.w = ww; p.cov = covw; p.wscale = wfac;
-  p.prepare(ws);
+  p.prepare_lazy(ws);
   Mat<6> metric;
   if (metric_aware(method)) {
     const Mat<6> k = conic_similarity_matrix(cx, cy, r_eff, in.f0);

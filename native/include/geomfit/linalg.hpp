@@ -289,6 +289,51 @@ template <int n> inline int null_count(const Vec<n>& w) {
 // N u = mu M u, eigenvector of largest |mu| (M symmetric PSD; N symmetric, maybe
 // indefinite).  M with exactly one null direction: that direction (mu = inf).  The exact
 // path of _linalg.gen_eig_max.  `eigm`: M's decomposition when the caller has it.
+// Eigenvector of the eigenvalue of largest magnitude of a symmetric matrix by repeated
+// squaring (5 squarings: the ratio of the two largest |eigenvalues| is raised to the 32nd
+// power) and two power steps; accepted only if ||C v - mu v|| < 1e-12 |mu| (else false:
+// the caller takes the full decomposition).  About 5x cheaper than eigh at n = 6.
+template <int n> inline bool top_eigvec(const Mat<n>& c, Vec<n>& v) {
+  const double sc = max_abs<n>(c);
+  if (!(sc > 0) || !std::isfinite(sc)) return false;
+  Mat<n> p = c;
+  for (auto& x : p) x /= sc;
+  for (int k = 0; k < 5; ++k) {
+    Mat<n> q = zeros<n>();
+    for (int i = 0; i < n; ++i)
+      for (int j = i; j < n; ++j) {
+        double acc = 0.0;
+        for (int l = 0; l < n; ++l) acc += p[i * n + l] * p[l * n + j];
+        q[i * n + j] = acc;
+      }
+    mirror_upper<n>(q);
+    const double m = max_abs<n>(q);
+    if (!(m > 0) || !std::isfinite(m)) return false;
+    for (auto& x : q) x /= m;
+    p = q;
+  }
+  int best = 0;
+  double bn = -1.0;
+  for (int j = 0; j < n; ++j) {
+    double s = 0.0;
+    for (int i = 0; i < n; ++i) s += p[i * n + j] * p[i * n + j];
+    if (s > bn) { bn = s; best = j; }
+  }
+  v = column<n>(p, best);
+  if (!normalize<n>(v)) return false;
+  for (int k = 0; k < 2; ++k) {
+    Vec<n> kv = matvec<n>(c, v);
+    if (!normalize<n>(kv)) return false;
+    if (dot<n>(kv, v) < 0) for (auto& x : kv) x = -x;
+    v = kv;
+  }
+  const Vec<n> kv = matvec<n>(c, v);
+  const double mu = dot<n>(v, kv);
+  double r = 0.0;
+  for (int i = 0; i < n; ++i) r += (kv[i] - mu * v[i]) * (kv[i] - mu * v[i]);
+  return std::sqrt(r) < 1e-12 * std::fabs(mu) && all_finite<n>(v);
+}
+
 template <int n>
 inline bool gen_eig_max(const Mat<n>& nmat, const Vec<n>& wm, const Mat<n>& vm, Vec<n>& u) {
   const int nn = null_count<n>(wm);
@@ -299,12 +344,16 @@ inline bool gen_eig_max(const Mat<n>& nmat, const Vec<n>& wm, const Mat<n>& vm, 
     const double r = 1.0 / std::sqrt(wm[j]);
     for (int k = 0; k < n; ++k) s[k * n + j] = vm[k * n + j] * r;
   }
-  const Mat<n> c = matmul<n>(transpose<n>(s), matmul<n>(nmat, s));
-  Vec<n> cw; Mat<n> cv;
-  if (!eigh<n>(c, cw, cv) && !all_finite<n>(cw)) { u.fill(kNaN); return false; }
-  int best = 0;
-  for (int j = 1; j < n; ++j) if (std::fabs(cw[j]) > std::fabs(cw[best])) best = j;
-  const Vec<n> top = column<n>(cv, best);
+  Mat<n> c = matmul<n>(transpose<n>(s), matmul<n>(nmat, s));
+  symmetrize<n>(c);
+  Vec<n> top;
+  if (!top_eigvec<n>(c, top)) {
+    Vec<n> cw; Mat<n> cv;
+    if (!eigh<n>(c, cw, cv) && !all_finite<n>(cw)) { u.fill(kNaN); return false; }
+    int best = 0;
+    for (int j = 1; j < n; ++j) if (std::fabs(cw[j]) > std::fabs(cw[best])) best = j;
+    top = column<n>(cv, best);
+  }
   for (int k = 0; k < n; ++k) {
     double acc = 0.0;
     for (int j = 0; j < n; ++j) acc += s[k * n + j] * top[j];

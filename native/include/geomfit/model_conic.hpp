@@ -153,8 +153,23 @@ struct ConicPowerSums {
 
   ConicPowerSums(const double* x, const double* w, int N) {
     for (auto& v : acc) v = 0.0;
-    for (int a = 0; a < N; ++a)
-      if (w[a] != 0.0) add_powers<6>(x[2 * a], x[2 * a + 1], w[a], acc);
+    for (int a = 0; a < N; ++a) {
+      const double wa = w[a];
+      if (wa == 0.0) continue;
+      const double X = x[2 * a], Y = x[2 * a + 1];
+      const double y2 = Y * Y, y3 = y2 * Y, y4 = y2 * y2, y5 = y4 * Y, y6 = y3 * y3;
+      const double w1 = wa * X, w2 = w1 * X, w3 = w2 * X, w4 = w3 * X, w5 = w4 * X, w6 = w5 * X;
+      // row i of PowerIndex<6>: X^i Y^j, j = 0 .. 6 - i
+      acc[0] += wa; acc[1] += wa * Y; acc[2] += wa * y2; acc[3] += wa * y3; acc[4] += wa * y4;
+      acc[5] += wa * y5; acc[6] += wa * y6;
+      acc[7] += w1; acc[8] += w1 * Y; acc[9] += w1 * y2; acc[10] += w1 * y3; acc[11] += w1 * y4;
+      acc[12] += w1 * y5;
+      acc[13] += w2; acc[14] += w2 * Y; acc[15] += w2 * y2; acc[16] += w2 * y3; acc[17] += w2 * y4;
+      acc[18] += w3; acc[19] += w3 * Y; acc[20] += w3 * y2; acc[21] += w3 * y3;
+      acc[22] += w4; acc[23] += w4 * Y; acc[24] += w4 * y2;
+      acc[25] += w5; acc[26] += w5 * Y;
+      acc[27] += w6;
+    }
   }
   // M = sum w xi xi^T
   Mat<6> moment() const {
@@ -176,46 +191,59 @@ struct ConicPowerSums {
     return v;
   }
   // the O(1/N) terms of HyperLS for a symmetric m = M^-:
-  // sum w tr[m V0] xi xi^T + sum w (xi, m xi) V0 + 2 S[sum w V0 m xi xi^T]
+  // sum w tr[m V0] xi xi^T + sum w (xi, m xi) V0 + 2 S[sum w V0 m xi xi^T].
+  // With M_k = sum_a w phi_ak xi_a xi_a^T (power sums of degree <= 6) these are
+  // sum_k tr[m B_k] M_k, sum_k tr[m M_k] B_k and 2 S[sum_k B_k m M_k].
   Mat<6> hyper_correction(const Mat<6>& m) const {
-    static const std::array<Mat<6>, 6> B = [] {
-      std::array<Mat<6>, 6> out;
+    struct Entry { int i, j; double v; };
+    struct Tables {
+      int idx[6][36];          // flat power-sum index of (M_k)_ij
+      double cc[36];           // C_i C_j
+      Entry b[6][12];          // non-zeros of B_k
+      int nb[6];
+    };
+    static const Tables T = [] {
+      Tables t{};
       for (int k = 0; k < 6; ++k) {
+        for (int i = 0; i < 6; ++i)
+          for (int j = 0; j < 6; ++j) {
+            t.idx[k][i * 6 + j] = Ix::at(a_[k] + a_[i] + a_[j], b_[k] + b_[i] + b_[j]);
+            t.cc[i * 6 + j] = c_[i] * c_[j];
+          }
         double e[6] = {0, 0, 0, 0, 0, 0};
         e[k] = 1.0;
-        out[k] = Conic::basis_sum(e);
+        const Mat<6> bk = Conic::basis_sum(e);
+        t.nb[k] = 0;
+        for (int i = 0; i < 6; ++i)
+          for (int j = 0; j < 6; ++j)
+            if (bk[i * 6 + j] != 0.0) t.b[k][t.nb[k]++] = Entry{i, j, bk[i * 6 + j]};
       }
-      return out;
+      return t;
     }();
-    Mat<6> corr = zeros<6>();
-    // sum w tr[m V0_a] xi xi^T with tr[m V0_a] = sum_k phi_ak tr[m B_k]
-    for (int k = 0; k < 6; ++k) {
-      double ck = 0.0;
-      for (int t = 0; t < 36; ++t) ck += m[t] * B[k][t];
-      for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < 6; ++j)
-          corr[i * 6 + j] += ck * c_[i] * c_[j] * mu(a_[i] + a_[j] + a_[k], b_[i] + b_[j] + b_[k]);
-    }
-    // sum w (xi, m xi) V0 = sum_k (sum_ij m_ij C_i C_j mu[..+k]) B_k
+    Mat<6> corr = zeros<6>(), cross = zeros<6>();
     double s[6];
     for (int k = 0; k < 6; ++k) {
-      double acc = 0.0;
+      double mk[36];
+      for (int t = 0; t < 36; ++t) mk[t] = T.cc[t] * acc[T.idx[k][t]];
+      double trb = 0.0;  // tr[m B_k]
+      for (int e = 0; e < T.nb[k]; ++e) trb += m[T.b[k][e].j * 6 + T.b[k][e].i] * T.b[k][e].v;
+      double trm = 0.0;  // tr[m M_k]
+      for (int t = 0; t < 36; ++t) { corr[t] += trb * mk[t]; trm += m[t] * mk[t]; }
+      s[k] = trm;
+      // B_k (m M_k): rows of m M_k needed by the non-zeros of B_k
+      double mm[36];
       for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < 6; ++j)
-          acc += m[i * 6 + j] * c_[i] * c_[j] * mu(a_[i] + a_[j] + a_[k], b_[i] + b_[j] + b_[k]);
-      s[k] = acc;
+        for (int j = 0; j < 6; ++j) {
+          double acc2 = 0.0;
+          for (int l = 0; l < 6; ++l) acc2 += m[i * 6 + l] * mk[l * 6 + j];
+          mm[i * 6 + j] = acc2;
+        }
+      for (int e = 0; e < T.nb[k]; ++e) {
+        const Entry& be = T.b[k][e];
+        for (int j = 0; j < 6; ++j) cross[be.i * 6 + j] += be.v * mm[be.j * 6 + j];
+      }
     }
     const Mat<6> vq = Conic::basis_sum(s);
-    // cross_ij = sum_k sum_l (B_k m)_il C_l C_j mu[al_k + a_l + a_j][be_k + b_l + b_j]
-    Mat<6> cross = zeros<6>();
-    for (int k = 0; k < 6; ++k) {
-      const Mat<6> bm = matmul<6>(B[k], m);
-      for (int l = 0; l < 6; ++l)
-        for (int j = 0; j < 6; ++j) {
-          const double g = c_[l] * c_[j] * mu(a_[k] + a_[l] + a_[j], b_[k] + b_[l] + b_[j]);
-          for (int i = 0; i < 6; ++i) cross[i * 6 + j] += bm[i * 6 + l] * g;
-        }
-    }
     for (int i = 0; i < 6; ++i)
       for (int j = 0; j < 6; ++j) corr[i * 6 + j] += vq[i * 6 + j] + cross[i * 6 + j] + cross[j * 6 + i];
     return corr;
@@ -231,28 +259,34 @@ namespace geomfit {
 // L = sum w W^2 (xi, u)^2 V0 from the weighted sums of phi (degree 2).
 inline void conic_fns_matrices(const double* x, const double* w, int N, const Vec<6>& u,
                                Mat<6>& m, Mat<6>& l) {
-  using I4 = PowerIndex<4>;
-  using I2 = PowerIndex<2>;
-  double s4[I4::count] = {}, s2[I2::count] = {};
+  // s[k]: sum w W X^p Y^q (p + q <= 4, PowerIndex<4> order); t[k]: sum w W^2 r^2 phi_k
+  double s[15] = {}, t[6] = {};
+  const double u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3], u4 = u[4], u5 = u[5];
   for (int a = 0; a < N; ++a) {
     const double wa = w[a];
     if (wa == 0.0) continue;
     const double X = x[2 * a], Y = x[2 * a + 1];
-    const double t0 = 2 * (X * u[0] + Y * u[1] + u[3]), t1 = 2 * (X * u[1] + Y * u[2] + u[4]);
-    const double q = t0 * t0 + t1 * t1;
-    const double W = q > 0 ? 1.0 / q : 0.0;
-    const double r = X * (X * u[0] + 2 * Y * u[1] + 2 * u[3]) + Y * (Y * u[2] + 2 * u[4]) + u[5];
-    add_powers<4>(X, Y, wa * W, s4);
-    add_powers<2>(X, Y, wa * W * W * r * r, s2);
+    const double g0 = X * u0 + Y * u1 + u3, g1 = X * u1 + Y * u2 + u4;
+    const double q = 4 * (g0 * g0 + g1 * g1);
+    const double W = q > 0 ? wa / q : 0.0;
+    const double r = X * (g0 + u3) + Y * (g1 + u4) + u5;  // (u, xi)
+    const double c = W * (q > 0 ? r * r / q : 0.0);         // w W^2 r^2
+    const double X2 = X * X, XY = X * Y, Y2 = Y * Y;
+    const double wY = W * Y, wY2 = W * Y2, wX = W * X, wX2 = W * X2, wXY = W * XY;
+    s[0] += W; s[1] += wY; s[2] += wY2; s[3] += wY2 * Y; s[4] += wY2 * Y2;
+    s[5] += wX; s[6] += wXY; s[7] += wXY * Y; s[8] += wXY * Y2;
+    s[9] += wX2; s[10] += wX2 * Y; s[11] += wX2 * Y2;
+    s[12] += wX2 * X; s[13] += wX2 * XY;
+    s[14] += wX2 * X2;
+    t[0] += c * X2; t[1] += c * XY; t[2] += c * Y2; t[3] += c * X; t[4] += c * Y; t[5] += c;
   }
+  using I4 = PowerIndex<4>;
   const int* a_ = ConicPowerSums::a_;
   const int* b_ = ConicPowerSums::b_;
   const double* c_ = ConicPowerSums::c_;
   for (int i = 0; i < 6; ++i)
-    for (int j = 0; j < 6; ++j) m[i * 6 + j] = c_[i] * c_[j] * s4[I4::at(a_[i] + a_[j], b_[i] + b_[j])];
-  double ph[6];
-  for (int k = 0; k < 6; ++k) ph[k] = s2[I2::at(a_[k], b_[k])];
-  l = Conic::basis_sum(ph);
+    for (int j = 0; j < 6; ++j) m[i * 6 + j] = c_[i] * c_[j] * s[I4::at(a_[i] + a_[j], b_[i] + b_[j])];
+  l = Conic::basis_sum(t);
 }
 
 }  // namespace geomfit

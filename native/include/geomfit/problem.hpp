@@ -5,6 +5,7 @@
 // problem once the workspace has grown to the largest problem.
 #pragma once
 
+#include <optional>
 #include <type_traits>
 #include <vector>
 
@@ -39,8 +40,11 @@ template <class Model> struct Problem {
   const double* x = nullptr;    // N * d points (method coordinates)
   const double* w = nullptr;    // N weights (finite, >= 0; 0 = unused)
   const double* cov = nullptr;  // N * d * d point covariances V0[x_a], or nullptr = identity
-  const double* xi = nullptr;   // N * n embedded points
-  const double* t = nullptr;    // N * d * n rows of T_a^T
+  // N * n embedded points and N * d * n rows of T_a^T: filled by prepare(), or on first
+  // use after prepare_lazy() (call ensure() before reading them directly)
+  mutable const double* xi = nullptr;
+  mutable const double* t = nullptr;
+  mutable bool prepared = false;
   double wscale = 1.0;          // w_user = wscale * w (weights rescaled by a power of two)
   const Mat<n>* metric = nullptr;  // K^T K for metric-aware methods (u ∝ K u'), else null
   Workspace* ws = nullptr;
@@ -49,6 +53,17 @@ template <class Model> struct Problem {
   mutable Mat<n> m_cache;
   mutable Vec<n> eig_w;
   mutable Mat<n> eig_v;
+
+  // a conic with identity covariances: its power sums of degree 6 (cached; HyperLS)
+  mutable std::conditional_t<std::is_same_v<Model, Conic>, std::optional<ConicPowerSums>, char> ps6{};
+  template <class M = Model>
+  std::enable_if_t<std::is_same_v<M, Conic>, const ConicPowerSums&> power_sums() const {
+    if (!ps6) {
+      ps6.emplace(x, w, N);
+      if (!has_m) { m_cache = ps6->moment(); has_m = true; }
+    }
+    return *ps6;
+  }
 
   // M = sum_a w_a xi_a xi_a^T (cached; a conic with identity covariances takes it from
   // its power sums)
@@ -78,16 +93,28 @@ template <class Model> struct Problem {
 
   // fill xi and T rows from x (call once after x, N, model are set)
   void prepare(Workspace& work) {
+    prepare_lazy(work);
+    ensure();
+  }
+  // the same, deferred to the first use of xi / t (the power-sum paths of the conic never
+  // read them)
+  void prepare_lazy(Workspace& work) {
     ws = &work;
     has_m = has_eig = false;
-    double* xiw = work.xi.data();
-    double* tw = work.t.data();
+    prepared = false;
+    if constexpr (std::is_same_v<Model, Conic>) ps6.reset();
+  }
+  void ensure() const {
+    if (prepared) return;
+    double* xiw = ws->xi.data();
+    double* tw = ws->t.data();
     for (int a = 0; a < N; ++a) {
       model.embed(x + a * d, xiw + a * n);
       model.jac_rows(x + a * d, tw + a * d * n);
     }
     xi = xiw;
     t = tw;
+    prepared = true;
   }
 
   double wsum() const {
@@ -98,6 +125,7 @@ template <class Model> struct Problem {
 
   // sum_a c_a w_a xi_a xi_a^T (c == nullptr: c = 1)
   Mat<n> moment(const double* c = nullptr) const {
+    ensure();
     Mat<n> m = zeros<n>();
     for (int a = 0; a < N; ++a) {
       const double wa = c ? w[a] * c[a] : w[a];
@@ -114,6 +142,7 @@ template <class Model> struct Problem {
 
   // V0[xi_a] of one point (n x n)
   Mat<n> v0(int a) const {
+    ensure();
     Mat<n> v = zeros<n>();
     const double* ta = t + a * d * n;
     for (int j = 0; j < d; ++j)
@@ -141,6 +170,7 @@ template <class Model> struct Problem {
       }
       return Model::basis_sum(s);
     }
+    ensure();
     Mat<n> m = zeros<n>();
     for (int a = 0; a < N; ++a) {
       const double wa = c ? w[a] * c[a] : w[a];
@@ -163,6 +193,7 @@ template <class Model> struct Problem {
 
   // (T_a^T y) for one point, then (y, V0_a y') forms
   void tdot(int a, const Vec<n>& y, double* out) const {
+    ensure();
     const double* ta = t + a * d * n;
     for (int j = 0; j < d; ++j) out[j] = dot<n>(ta + j * n, y);
   }
@@ -180,6 +211,7 @@ template <class Model> struct Problem {
   }
   // V0_a y for one point
   void vapply(int a, const Vec<n>& y, double* out) const {
+    ensure();
     double ty[d], cty[d];
     tdot(a, y, ty);
     for (int j = 0; j < d; ++j) {
@@ -197,6 +229,7 @@ template <class Model> struct Problem {
   }
   // tr[m V0_a] for symmetric m: sum_jk C_jk t_k^T m t_j
   double trace_v0(int a, const Mat<n>& m) const {
+    ensure();
     const double* ta = t + a * d * n;
     double s = 0.0;
     for (int j = 0; j < d; ++j)
@@ -233,7 +266,16 @@ template <class Model> struct Problem {
       out[a] = s;
     }
   }
-  double residual(int a, const Vec<n>& u) const { return dot<n>(xi + a * n, u); }
+  double residual(int a, const Vec<n>& u) const {
+    if constexpr (std::is_same_v<Model, Conic>) {
+      if (!prepared) {  // (u, xi(x)) from x itself
+        const double X = x[2 * a], Y = x[2 * a + 1], f = model.f0;
+        return X * (X * u[0] + 2 * Y * u[1] + 2 * f * u[3]) + Y * (Y * u[2] + 2 * f * u[4]) + f * f * u[5];
+      }
+    }
+    ensure();
+    return dot<n>(xi + a * n, u);
+  }
 
   // Signed Sampson distances s_a (NaN-free: inf where q = 0 and r != 0) and
   // J = sum_a w_a s_a^2.  s may be nullptr.
@@ -280,6 +322,7 @@ template <class Model> struct Problem {
     if constexpr (std::is_same_v<Model, Conic>) {
       if (!cov && model.f0 == 1.0) { conic_fns_matrices(x, w, N, u, m, l); return; }
     }
+    ensure();
     double* wt = ws->q.data();
     double* c2 = ws->r.data();
     double ty[d];

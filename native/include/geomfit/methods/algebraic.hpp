@@ -51,7 +51,7 @@ bool hyper_ls_matrix(const Problem<Model>& p, const Vec<Model::n>& wm, const Mat
   if (!ok) mm = zeros<n>();
   if constexpr (std::is_same_v<Model, Conic>) {
     if (!p.cov && p.model.f0 == 1.0) {  // the power-sum form (model_conic.hpp)
-      const ConicPowerSums ps(p.x, p.w, p.N);
+      const ConicPowerSums& ps = p.power_sums();
       Mat<n> main = ps.vsum();
       const Vec<n> xw = ps.xsum();
       const Vec<n> e = Model::second_order(nullptr);
@@ -62,6 +62,7 @@ bool hyper_ls_matrix(const Problem<Model>& p, const Vec<Model::n>& wm, const Mat
       return ok;
     }
   }
+  p.ensure();
   Mat<n> nt = p.vsum();
   Mat<n> xe = zeros<n>(), cross = zeros<n>();
   double* tr = p.ws->r.data();  // tr[M^- V0_a]
@@ -114,6 +115,9 @@ bool hyper_ls_matrix(const Problem<Model>& p, const Vec<Model::n>& wm, const Mat
 template <class Model> Output<Model::n> hyper_ls(const Problem<Model>& p) {
   constexpr int n = Model::n;
   Output<n> out;
+  if constexpr (std::is_same_v<Model, Conic>) {
+    if (!p.cov && p.model.f0 == 1.0) p.power_sums();  // (M from the same pass)
+  }
   Vec<n> wm; Mat<n> vm;
   if (!p.eig_moment(wm, vm)) { out.u.fill(kNaN); out.status = NUMERICAL; return out; }
   Mat<n> nh;

@@ -254,6 +254,7 @@ inline LmResult lm_ellipse(const Problem<Conic>& pr, const Vec<6>& p0, const Opt
       const bool fr = res.frozen;
       // weighted Sampson residuals r_a and their gradients (rows of the Jacobian, never
       // stored) -> grad = J^T r, h = J^T J (upper triangle), ca = J(pa)
+      pr.ensure();
       grad.fill(0.0);
       h = zeros<6>();
       ca = 0.0;

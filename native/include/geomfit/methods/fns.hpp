@@ -16,6 +16,7 @@ double gn_system(const Problem<Model>& p, const Vec<Model::n>& u, Vec<Model::n>&
   double cost = 0.0;
   grad.fill(0.0);
   hess = zeros<n>();
+  p.ensure();
   double* c2 = p.ws->r.data();
   for (int a = 0; a < p.N; ++a) {
     const double wa = p.w[a];

@@ -192,6 +192,7 @@ inline Mat<Model::n> hyper_renormalization_matrix(const Problem<Model>& p, const
   constexpr int n = Model::n, d = Model::d;
   Mat<n> mm;
   pinv_rank_from<n>(wm, vm, mm);
+  p.ensure();
   double* c2 = p.ws->r.data();  // W^2 (xi, M^- xi)
   Mat<n> xe = zeros<n>();     // 2 S[sum w W xi e^T] (upper triangle)
   Mat<n> cross = zeros<n>();  // sum w W^2 V0 M^- xi xi^T (full; 2 S[.] taken below)
