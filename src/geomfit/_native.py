@@ -300,7 +300,8 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
     no weights, covariances or options): every check the full path makes, in a few
     comparisons; None where the call needs the full path (which then checks everything
     and raises what it must)."""
-    if (method not in _NATIVE_SET or errors not in _QUICK_ERRORS or type(tol) is not float
+    if (type(method) is not str or type(errors) is not str or method not in _NATIVE_SET
+            or errors not in _QUICK_ERRORS or type(tol) is not float
             or type(max_iter) is not int or not (0.0 < tol < math.inf) or max_iter < 1
             or points.dtype != np.float64 or points.ndim < 2 or points.shape[-1] != 2
             or not points.flags.c_contiguous):

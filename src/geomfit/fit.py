@@ -636,7 +636,8 @@ def fit_conic(
         ...
     geomfit.errors.DegenerateInputError: fns: too few points (with non-zero weight) for the model
     """
-    if (not options and not ellipse and weights is None and cov is None and backend != "numpy"
+    if (not options and not ellipse and weights is None and cov is None
+            and (backend == "auto" or backend == "native")
             and type(points) is np.ndarray and type(f0) is float):
         res = _native.quick_conic(points, method, _conic_model(f0), tol, max_iter, errors, n_threads)
         if res is not None:
@@ -750,7 +751,8 @@ def fit_ellipse(
     else:
         u0, norm, hyper = None, None, False
     res = None
-    if (not options and weights is None and cov is None and backend != "numpy"
+    if (not options and weights is None and cov is None
+            and (backend == "auto" or backend == "native")
             and type(points) is np.ndarray):
         res = _native.quick_conic(points, method, model, tol, max_iter, "nan", n_threads)
     if res is None:
