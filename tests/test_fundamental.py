@@ -351,7 +351,8 @@ def test_kcr_for_constrained_model_is_tangent():
     assert np.linalg.norm(v @ PLANES.u) < 1e-11 * w[-1]  # round-off level (eps * cond)
     assert np.linalg.norm(v @ n) < 1e-10 * w[-1] * np.linalg.norm(n)
     # the unconstrained bound (r = 0) is strictly larger in trace
-    from geomfit.fit import _normalized_cov, build_problem
+    from geomfit.methods._problem import build_problem
+    from geomfit.methods._problem import normalized_cov as _normalized_cov
 
     prob = build_problem(MODEL, PLANES.data[None], np.ones((1, PLANES.n_points)), None)
     q = prob.vu(PLANES.u[None])

@@ -34,7 +34,7 @@ def kcr_covariance(model, data_true, u_true, sigma: float = 1.0, *, cov=None, we
     -------
     (..., n, n) ndarray
     """
-    from .fit import _normalized_cov, build_problem
+    from .methods._problem import build_problem, normalized_cov
 
     x = as_points(data_true, model.point_dim, "data_true")
     u = normalize(np.asarray(u_true, dtype=float))
@@ -52,7 +52,7 @@ def kcr_covariance(model, data_true, u_true, sigma: float = 1.0, *, cov=None, we
         c = as_point_cov(cov, bshape + (npts,), model.point_dim).reshape(p, npts, model.point_dim, model.point_dim)
     w, wfac = rescale_weights(w)  # (weights like 1e300: NaN and inf stay as they are)
     prob = build_problem(model, xf, w, c)
-    out = sigma**2 * _normalized_cov(prob, uf, model.dof)
+    out = sigma**2 * normalized_cov(prob, uf, model.dof)
     if wfac is not None:
         out = out / wfac[:, None, None]
     return out.reshape(bshape + (model.n, model.n))

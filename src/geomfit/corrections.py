@@ -81,7 +81,7 @@ def hyperaccurate_correction(fit, data, *, weights=None, cov=None):
     constraints get the unconstrained correction (``M^-_{n-1}``); enforcing the
     constraint afterwards is the model's business (MATH.md sec. 3).
     """
-    from .fit import build_problem
+    from .methods._problem import build_problem
 
     if fit.method not in HYPERACCURATE_METHODS:
         raise InvalidParameterError(

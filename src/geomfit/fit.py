@@ -8,8 +8,9 @@ import warnings
 
 import numpy as np
 
+from . import _native
 from . import methods as _methods  # noqa: F401  (registers the methods)
-from ._linalg import normalize, pinv_rank, safe_eigh, safe_solve, sym
+from ._linalg import normalize, safe_eigh, safe_solve, sym
 from ._validation import (
     as_point_cov,
     as_points,
@@ -21,7 +22,6 @@ from ._validation import (
     rescale_weights,
     sigma_hat,
 )
-from . import _native
 from .errors import (
     ConvergenceWarning,
     DegenerateInputError,
@@ -30,7 +30,7 @@ from .errors import (
     ShapeError,
     Status,
 )
-from .methods._problem import Problem
+from .methods._problem import Problem, build_problem, normalized_cov, tangent_projector  # noqa: F401
 from .methods._registry import MethodContext, get_method
 from .models import ConicModel
 from .models.fundamental import FundamentalModel
@@ -41,31 +41,6 @@ __all__ = ["fit", "fit_conic", "fit_ellipse", "build_problem"]
 #: relative size of the second-smallest eigenvalue of the (normalized) moment matrix
 #: below which the data do not determine ``u`` up to scale
 DEGENERACY_RTOL = 1e-11
-
-
-def _cov_factor(cov: np.ndarray) -> np.ndarray:
-    """``R`` with ``cov = R R^T`` for PSD 2x2/dxd matrices (symmetric square root)."""
-    w, v, _ = safe_eigh(sym(cov))
-    return v * np.sqrt(np.clip(w, 0, None))[..., None, :]
-
-
-def build_problem(model, x: np.ndarray, w: np.ndarray, cov: np.ndarray | None) -> Problem:
-    """Embed flat-batch data ``x`` (P, N, d) for the methods."""
-    xi = model.embed(x)
-    e = model.second_order(cov, x.shape[:-1])
-    if cov is None and hasattr(model, "cov_basis"):
-        phi, basis = model.cov_basis(x)
-        return Problem(model=model, x=x, w=w, xi=xi, e=e, cov=None, phi=phi, basis=basis)
-    if hasattr(model, "jacobian_rows"):
-        trows = model.jacobian_rows(x)
-    else:
-        trows = np.swapaxes(model.jacobian(x), -1, -2)
-    if cov is None:
-        g = trows
-    else:
-        r = _cov_factor(cov)  # V0[x] = R R^T -> V0[xi] = T R R^T T^T = g^T g, g = R^T T^T
-        g = np.swapaxes(r, -1, -2) @ trows
-    return Problem(model=model, x=x, w=w, xi=xi, g=g, e=e, cov=cov)
 
 
 def _rows_finite(x: np.ndarray) -> np.ndarray:
@@ -245,7 +220,6 @@ def _fit(model, data, method, weights, cov, tol, max_iter, u0, errors, normalize
 def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, normalize_data,
                hyperaccurate, options) -> FitResult:
     """The generic path of :func:`fit` (arguments checked)."""
-    method = spec.name
     d, n = model.point_dim, model.n
     data, weights = _pad_if_ragged(data, weights, cov, d)
     x = as_points(data, d)
@@ -389,7 +363,7 @@ def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, norma
     def cov_fn():
         out_cov = np.full((pts, n, n), np.nan)
         for get_prob, un, kmat, scale, good_idx, failed in cov_parts:
-            c = _normalized_cov(get_prob(), np.where(failed[:, None], 0.0, un), model.dof)
+            c = normalized_cov(get_prob(), np.where(failed[:, None], 0.0, un), model.dof)
             ku = np.einsum("pij,pj->pi", kmat, un)
             nku = np.linalg.norm(ku, axis=-1)
             uo = ku / nku[:, None]
@@ -554,34 +528,6 @@ def _degenerate(m: np.ndarray, u: np.ndarray) -> np.ndarray:
     wm, _, okm = safe_eigh(a)
     lam_max = np.max(np.abs(wm), axis=-1)
     return okm & (wm[:, 1] <= DEGENERACY_RTOL * lam_max)
-
-
-def _normalized_cov(prob: Problem, u: np.ndarray, dof: int) -> np.ndarray:
-    """``(sum_a w_a W_a (P xi_a)(P xi_a)^T)^-_{dof}`` with ``P`` the tangent projector."""
-    q = prob.vu(u)
-    with np.errstate(divide="ignore"):
-        wt = np.where(q > 0, 1.0 / q, 0.0)
-    n = u.shape[-1]
-    proj = tangent_projector(prob.model, u)
-    m = prob.moment(wt)
-    m = proj @ m @ proj
-    del n
-    return pinv_rank(sym(m), dof)
-
-
-def tangent_projector(model, u: np.ndarray) -> np.ndarray:
-    """``P_U = I - sum_k n_k n_k^T - u u^T`` (MATH.md sec. 4) for unit ``u`` (..., n)."""
-    n = u.shape[-1]
-    p = np.eye(n) - u[..., :, None] * u[..., None, :]
-    if model.n_constraints:
-        from ._linalg import gram_schmidt
-
-        grads = model.constraint_grad(u)
-        grads = grads - np.einsum("...kn,...n->...k", grads, u)[..., None] * u[..., None, :]
-        nk = gram_schmidt(grads)
-        p = p - np.einsum("...ki,...kj->...ij", nk, nk)
-    return p
-
 
 
 def fit_conic(

@@ -15,7 +15,7 @@ def tangent_error(u_hat: np.ndarray, u_true: np.ndarray, model=None) -> np.ndarr
     ``P_U`` is the tangent projector at the true ``u`` (with the model's constraint
     normals removed when ``model`` has constraints).
     """
-    from .fit import tangent_projector
+    from .methods._problem import tangent_projector
 
     u = normalize(np.asarray(u_true, dtype=float))
     uh = normalize(np.asarray(u_hat, dtype=float))

@@ -149,7 +149,8 @@ def _flat_inputs(model, data, weights, cov):
 def _enforce_rank(res: FundamentalFit, model, data, weights, cov, mode: str, do_norm: bool):
     """Apply the rank-2 post-step to every usable problem and recompute J, the residuals,
     sigma and the covariance at the corrected ``u``."""
-    from .fit import _normalized_cov, build_problem
+    from .methods._problem import build_problem
+    from .methods._problem import normalized_cov as _normalized_cov
     from .methods.corrections_fundamental import optimal_correction, svd_correction
 
     bshape = res.status.shape

@@ -126,7 +126,7 @@ register_experiment(_f_sweep(
 def _trace_efns(truth, x, u0, tol, max_iter):
     """det F and J (pixels^2) of the EFNS iterates (seed 002 sec. 4.4 steps, exactly as
     printed, no safeguards), on the data in pixels with f0."""
-    from ..fit import build_problem
+    from ..methods._problem import build_problem
     from ..methods.efns import efns_iterate
 
     prob = build_problem(truth.model, x, np.ones(x.shape[:2]), None)
@@ -152,7 +152,7 @@ def _trace_generic(method, truth, x, u0, tol, max_iter):
     point is the SVD correction of the final iterate, as in seed 002 Figs. 6, 8."""
     import geomfit
 
-    from ..fit import build_problem
+    from ..methods._problem import build_problem
     from ..methods.corrections_fundamental import svd_correction
 
     prob = build_problem(truth.model, x, np.ones(x.shape[:2]), None)
@@ -373,7 +373,7 @@ class TableExperiment(Experiment):
         return {"chunk": chunk, "fit": r, "time_s": float(np.min(times))}
 
     def reduce(self, cfg, outputs):
-        from ..fit import build_problem
+        from ..methods._problem import build_problem
         from ..metrics import tangent_error
 
         skip = self.unavailable(cfg)

@@ -120,7 +120,7 @@ def _conic_low_noise(method: str, **opts):
     def run(truth, x):
         import geomfit
 
-        from ..fit import build_problem
+        from ..methods._problem import build_problem
         from ..methods.geometric import foot_points
 
         fit = geomfit.fit(truth.model, x, method, errors="nan", **opts)

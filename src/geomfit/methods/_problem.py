@@ -1,10 +1,12 @@
-"""The prepared, batched data a method works on (model-agnostic)."""
+"""The prepared, batched data a method works on (model-agnostic), how it is built from a
+model and points (:func:`build_problem`), and the first-order covariance of an estimate
+(:func:`normalized_cov`): what the methods, the façade and the bounds share."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._linalg import safe_eigh, sym
+from .._linalg import pinv_rank, safe_eigh, sym
 
 
 def _take_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -198,3 +200,55 @@ class Problem:
         if "eigM" not in self._cache:
             self._cache["eigM"] = safe_eigh(sym(self.moment()))
         return self._cache["eigM"]
+
+
+def cov_factor(cov: np.ndarray) -> np.ndarray:
+    """``R`` with ``cov = R R^T`` for PSD 2x2/dxd matrices (symmetric square root)."""
+    w, v, _ = safe_eigh(sym(cov))
+    return v * np.sqrt(np.clip(w, 0, None))[..., None, :]
+
+
+def build_problem(model, x: np.ndarray, w: np.ndarray, cov: np.ndarray | None) -> Problem:
+    """Embed flat-batch data ``x`` (P, N, d) for the methods."""
+    xi = model.embed(x)
+    e = model.second_order(cov, x.shape[:-1])
+    if cov is None and hasattr(model, "cov_basis"):
+        phi, basis = model.cov_basis(x)
+        return Problem(model=model, x=x, w=w, xi=xi, e=e, cov=None, phi=phi, basis=basis)
+    if hasattr(model, "jacobian_rows"):
+        trows = model.jacobian_rows(x)
+    else:
+        trows = np.swapaxes(model.jacobian(x), -1, -2)
+    if cov is None:
+        g = trows
+    else:
+        r = cov_factor(cov)  # V0[x] = R R^T -> V0[xi] = T R R^T T^T = g^T g, g = R^T T^T
+        g = np.swapaxes(r, -1, -2) @ trows
+    return Problem(model=model, x=x, w=w, xi=xi, g=g, e=e, cov=cov)
+
+
+
+
+def normalized_cov(prob: Problem, u: np.ndarray, dof: int) -> np.ndarray:
+    """``(sum_a w_a W_a (P xi_a)(P xi_a)^T)^-_{dof}`` with ``P`` the tangent projector."""
+    q = prob.vu(u)
+    with np.errstate(divide="ignore"):
+        wt = np.where(q > 0, 1.0 / q, 0.0)
+    proj = tangent_projector(prob.model, u)
+    m = prob.moment(wt)
+    m = proj @ m @ proj
+    return pinv_rank(sym(m), dof)
+
+
+def tangent_projector(model, u: np.ndarray) -> np.ndarray:
+    """``P_U = I - sum_k n_k n_k^T - u u^T`` (docs/mathematics.md, 'Accuracy') for unit ``u`` (..., n)."""
+    n = u.shape[-1]
+    p = np.eye(n) - u[..., :, None] * u[..., None, :]
+    if model.n_constraints:
+        from .._linalg import gram_schmidt
+
+        grads = model.constraint_grad(u)
+        grads = grads - np.einsum("...kn,...n->...k", grads, u)[..., None] * u[..., None, :]
+        nk = gram_schmidt(grads)
+        p = p - np.einsum("...ki,...kj->...ij", nk, nk)
+    return p

@@ -151,6 +151,17 @@ def hyper_ls(problem: Problem, ctx: MethodContext) -> MethodOutput:
     (seed 003 eq. 51 with the conventions of MATH.md: ``V0`` includes the factor
     4, ``e = (1, 0, 1, 0, 0, 0)`` in pixel units, ``M^- = M^-_{n-1}``).  N_H is
     indefinite.  The second-order bias of the solution vanishes.
+
+    Coordinates: by default (like every similarity-invariant method) it runs on the
+    data translated to their centroid and scaled to RMS radius ``f0``, so the fitted
+    ellipse does not depend on where the origin is.  The paper defines it in the user's
+    coordinates with ``f0``: ``normalize_data=False`` gives that form (NumPy path).  The two
+    differ by up to ~5e-3 in ``u`` on a 100 x 50 quarter arc (sigma 0.2-1 px) and by 1e-4 on a
+    half ellipse; measured over 2,000 trials each (docs/native.md, "HyperLS coordinates"):
+    the paper's form has a smaller bias in ``u`` (1e-5 against 1e-3) and a 1-2 % lower RMS at
+    sigma = 0.2 on the quarter arc; the normalized form has a 10-40 % lower RMS error of the
+    centre at sigma >= 0.5, the same at every offset, where the paper's form degrades with
+    the distance from the origin.  The normalized form is the default.
     """
     nh, ok = hyper_ls_matrix(problem)
     u, ok2 = gen_eig_max(nh, problem.moment())

@@ -58,9 +58,9 @@ def _jac_rows(model, x: np.ndarray) -> np.ndarray:
 def _g_from_rows(trows: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     if cov is None:
         return trows
-    from ..fit import _cov_factor
+    from ._problem import cov_factor
 
-    return np.swapaxes(_cov_factor(cov), -1, -2) @ trows
+    return np.swapaxes(cov_factor(cov), -1, -2) @ trows
 
 
 def star_problem(problem: Problem, x_hat: np.ndarray) -> tuple[Problem, np.ndarray]:

@@ -100,9 +100,9 @@ class ModelBase:
     n_constraints: int
 
     def __post_init__(self) -> None:
-        from ..errors import InvalidParameterError
-
         import numbers
+
+        from ..errors import InvalidParameterError
 
         if isinstance(self.f0, bool) or not isinstance(self.f0, numbers.Real):
             raise InvalidParameterError(f"f0 must be a positive finite number, got {self.f0!r}")

@@ -144,7 +144,7 @@ def leverage_terms(model, x: np.ndarray, u: np.ndarray):
     """The per-point parts of a leverage, batched: ``P xi_a`` (..., N, n) with ``P`` the
     tangent projector at ``u`` (..., n), ``q_a = (u, V0_a u)`` (..., N) (identity point
     covariance) and the finite-point mask (..., N); non-finite points are evaluated at 0."""
-    from ..fit import tangent_projector
+    from ..methods._problem import tangent_projector
 
     u = np.asarray(u, dtype=float)
     fin, xi, tr = embedded_rows(model, np.asarray(x, dtype=float))
@@ -341,8 +341,8 @@ class MinimalSolverEstimator:
         refits do not need.
         """
         from .._linalg import normalize
-        from ..fit import build_problem
         from ..methods import get_method
+        from ..methods._problem import build_problem
         from ..methods._registry import MethodContext
 
         spec = get_method(method)
