@@ -1068,7 +1068,8 @@ def test_motorcycle_fallback_ransac_without_robust_module(motorcycle, monkeypatc
     import geomfit
 
     left, right, disp, res = motorcycle
-    monkeypatch.delattr(geomfit, "ransac_fundamental", raising=False)
+    # (ransac_fundamental is a lazy attribute of geomfit: hide it by setting it to None)
+    monkeypatch.setattr(geomfit, "ransac_fundamental", None)
     res2 = epipolar_geometry(left, right, matches=res.matches)
     assert res2.robust == "ransac-8pt" and res2.ok
     assert res2.inliers.sum() >= 0.9 * res.inliers.sum()

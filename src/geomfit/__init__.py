@@ -5,7 +5,7 @@ Taubin, HyperLS, FNS, ... batched over any number of problems, with the KCR lowe
 bound and error bars.
 """
 
-from . import robust, synth, uncertainty
+from ._native import NATIVE_METHODS
 from ._validation import pad_ragged
 from .bounds import kcr_covariance, kcr_rms
 from .corrections import hyperaccurate_correction
@@ -33,8 +33,35 @@ from .models.conic import (
 )
 from .models.fundamental import FundamentalModel, fundamental_from_opencv, fundamental_to_opencv
 from .result import ConicFit, Ellipse, FitResult, FundamentalFit
-from .robust import RobustFit, ransac_conic, ransac_fundamental
-from .two_view import fit_fundamental
+
+# imported on first use (PEP 562), so that ``import geomfit`` stays cheap: the robust
+# estimators, the synthetic data, the uncertainty module and the two-view façade
+_LAZY = {
+    "robust": ("geomfit.robust", None),
+    "synth": ("geomfit.synth", None),
+    "uncertainty": ("geomfit.uncertainty", None),
+    "RobustFit": ("geomfit.robust", "RobustFit"),
+    "ransac_conic": ("geomfit.robust", "ransac_conic"),
+    "ransac_fundamental": ("geomfit.robust", "ransac_fundamental"),
+    "fit_fundamental": ("geomfit.two_view", "fit_fundamental"),
+}
+
+
+def __getattr__(name):
+    try:
+        modname, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'geomfit' has no attribute {name!r}") from None
+    import importlib
+
+    mod = importlib.import_module(modname)
+    val = mod if attr is None else getattr(mod, attr)
+    globals()[name] = val
+    return val
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 __version__ = "0.1.0"
 
@@ -46,6 +73,7 @@ __all__ = [
     "hyperaccurate_correction",
     "fit_ellipse",
     "METHODS",
+    "NATIVE_METHODS",
     "MethodSpec",
     "Model",
     "ConicModel",

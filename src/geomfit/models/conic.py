@@ -57,8 +57,10 @@ for _i, (_r, _c) in enumerate([(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)]):
 def _make_cov_basis() -> np.ndarray:
     # T T^T with T columns tx = 2(x, y, 0, f0, 0, 0), ty = 2(0, x, y, 0, f0, 0); write each
     # entry as a combination of (x^2, xy, y^2, f0 x, f0 y, f0^2) by evaluating at points.
-    rng = np.random.default_rng(12345)
-    pts = rng.standard_normal((12, 2))
+    # (generic points from a fixed low-discrepancy sequence: numpy.random is not imported
+    # at import time)
+    k = np.arange(1, 13)[:, None]
+    pts = 4 * (np.mod(k * np.array([0.7548776662, 0.5698402910]), 1.0) - 0.5)
     f0 = 1.7
     feats, mats = [], []
     for x, y in pts:

@@ -452,11 +452,13 @@ _SYM3 = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
 def _make_fund_cov_basis() -> np.ndarray:
     # T T^T of the fundamental-matrix embedding, written as a combination of the 11
     # features of FundamentalModel.cov_basis (solved exactly from random points)
-    rng = np.random.default_rng(54321)
+    # (generic points from a fixed low-discrepancy sequence: numpy.random is not imported
+    # at import time)
     f0 = 1.3
     feats, mats = [], []
-    for _ in range(24):
-        x, y, xp, yp = rng.standard_normal(4)
+    gen = np.sqrt([2.0, 3.0, 5.0, 7.0])
+    for k in range(1, 25):
+        x, y, xp, yp = 4 * (np.mod(k * gen, 1.0) - 0.5)
         t = np.array(
             [[xp, 0, x, 0], [yp, 0, 0, x], [f0, 0, 0, 0], [0, xp, y, 0], [0, yp, 0, y],
              [0, f0, 0, 0], [0, 0, f0, 0], [0, 0, 0, f0], [0, 0, 0, 0]]
