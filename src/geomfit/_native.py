@@ -11,13 +11,13 @@ The extension is imported on first use, so ``import geomfit`` stays cheap.
 from __future__ import annotations
 
 import math
-from functools import cached_property
 
 import numpy as np
 
 from ._validation import as_point_cov, as_points, as_weights
 from .errors import InvalidParameterError, ShapeError
 from .result import ConicFit
+from .result import Ellipse as _Ellipse
 
 __all__ = ["NATIVE_METHODS", "BACKENDS", "check_backend", "has_kernel", "fit_conic_native"]
 
@@ -180,6 +180,7 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat, n_threads,
     )
     res = object.__new__(NativeConicFit)
+    _fields(res.__dict__, rec, ints, resid, bshape, npts)
     res.__dict__.update(
         method=method, model=model, _n_not_ok=n_not_ok,
         _raw=(rec, ints, resid, xhat, bshape, npts, x, wf, cf),
@@ -210,47 +211,46 @@ def ellipse_check(res):
     return np.zeros(bshape, dtype=bool)
 
 
-#: fields of NativeConicFit read from the kernel's packed outputs (columns of ``rec`` and
-#: ``ints``: native/include/geomfit/conic_fit.hpp, RecCol and IntCol)
-_REC = {"u": slice(0, 6), "cost": 15, "sigma": 16}
-_INTS = {"status": 0, "n_iter": 1}
+#: (the columns of the kernel's packed outputs ``rec`` and ``ints``:
+#: native/include/geomfit/conic_fit.hpp, RecCol and IntCol)
 
 
 class NativeConicFit(ConicFit):
     """A :class:`~geomfit.ConicFit` from a native kernel: its fields are views of the
-    kernel's packed outputs, made on first access (a single fit is a few microseconds;
-    building a dozen arrays it may never read would double that)."""
+    kernel's packed outputs; the ellipse, the covariance and the method's extras are made
+    on first access (a single fit is a few microseconds)."""
 
-    @cached_property
+    @property
     def ellipse(self):
         """Centre, semi-axes, angle and type, computed by the kernel from the fit in
         normalized coordinates and the similarity (see :attr:`ConicFit.ellipse`)."""
-        if "_raw" not in self.__dict__:  # (made by dataclasses.replace: fields given)
-            return ConicFit.ellipse.func(self)
-        return self.__getattr__("ellipse")
+        d = self.__dict__
+        e = d.get("_ellipse")
+        if e is None:
+            if "_raw" not in d:  # (made by dataclasses.replace: fields given)
+                e = ConicFit.ellipse.func(self)
+            else:
+                e = self._native_ellipse()
+            d["_ellipse"] = e
+        return e
+
+    def _native_ellipse(self):
+        rec, bshape = self._raw[0], self._raw[4]
+        if not bshape:
+            vals = (rec[0, 18:20], rec[0, 20:22], rec[0, 22, ...], np.array(int(rec[0, 23])))
+        else:
+            vals = (rec[:, 18:20].reshape(bshape + (2,)), rec[:, 20:22].reshape(bshape + (2,)),
+                    rec[:, 22].reshape(bshape), rec[:, 23].astype(np.int64).reshape(bshape))
+        val = object.__new__(_Ellipse)
+        val.__dict__.update(center=vals[0], semi_axes=vals[1], angle=vals[2], conic_type=vals[3])
+        return val
 
     def __getattr__(self, name):
         raw = self.__dict__.get("_raw")
         if raw is None:
             raise AttributeError(name)
         rec, ints, resid, xhat, bshape, npts, x, wf, cf = raw
-        if name in _REC:
-            col = _REC[name]
-            val = rec[:, col].reshape(bshape + ((6,) if isinstance(col, slice) else ()))
-        elif name in _INTS:
-            val = ints[:, _INTS[name]].reshape(bshape)
-        elif name == "residuals":
-            val = resid.reshape(bshape + (npts,))
-        elif name == "ellipse":
-            from .result import Ellipse
-
-            val = Ellipse(
-                center=rec[:, 18:20].reshape(bshape + (2,)),
-                semi_axes=rec[:, 20:22].reshape(bshape + (2,)),
-                angle=rec[:, 22].reshape(bshape),
-                conic_type=rec[:, 23].astype(np.int64).reshape(bshape),
-            )
-        elif name == "_extra":
+        if name == "_extra":
             val = {"u_norm": rec[:, 6:12].reshape(bshape + (6,)),
                    "norm": rec[:, 12:15].reshape(bshape + (3,))}
             more = self.__dict__.get("_extra_more")
@@ -328,10 +328,30 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
     d["method"] = method
     d["model"] = model
     d["_n_not_ok"] = n_not_ok
+    _fields(d, rec, ints, resid, bshape, npts)
     d["_raw"] = (rec, ints, resid, xhat, bshape, npts, points, None, None)
     d["_core_args"] = (xf, off, None, None, f0, nthr)
     d["_cov_fn"] = res._native_cov
     return res
+
+
+def _fields(d, rec, ints, resid, bshape, npts):
+    """The result's core fields as views of the packed kernel outputs (a few hundred
+    nanoseconds each; 0-d views for a single problem)."""
+    if not bshape:
+        d["u"] = rec[0, 0:6]
+        d["status"] = ints[0, 0, ...]
+        d["n_iter"] = ints[0, 1, ...]
+        d["cost"] = rec[0, 15, ...]
+        d["sigma"] = rec[0, 16, ...]
+        d["residuals"] = resid
+    else:
+        d["u"] = rec[:, 0:6].reshape(bshape + (6,))
+        d["status"] = ints[:, 0].reshape(bshape)
+        d["n_iter"] = ints[:, 1].reshape(bshape)
+        d["cost"] = rec[:, 15].reshape(bshape)
+        d["sigma"] = rec[:, 16].reshape(bshape)
+        d["residuals"] = resid.reshape(bshape + (npts,))
 
 
 def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:
