@@ -259,18 +259,52 @@ namespace geomfit {
 // L = sum w W^2 (xi, u)^2 V0 from the weighted sums of phi (degree 2).
 inline void conic_fns_matrices(const double* x, const double* w, int N, const Vec<6>& u,
                                Mat<6>& m, Mat<6>& l) {
-  // s[k]: sum w W X^p Y^q (p + q <= 4, PowerIndex<4> order); t[k]: sum w W^2 r^2 phi_k
-  double s[15] = {}, t[6] = {};
+  // s[k]: sum w W X^p Y^q (p + q <= 4, PowerIndex<4> order); t[k]: sum w W^2 r^2 phi_k.
+  // Points are taken L at a time into L independent partial sums (combined in a fixed
+  // order at the end): the lane loops vectorize without reassociating any sum.
+  constexpr int L = 4;
+  double S[15][L] = {}, T[6][L] = {};
   const double u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3], u4 = u[4], u5 = u[5];
-  for (int a = 0; a < N; ++a) {
+  int a = 0;
+  for (; a + L <= N; a += L) {
+    double X[L], Y[L], W[L], C[L];
+    for (int k = 0; k < L; ++k) {
+      X[k] = x[2 * (a + k)];
+      Y[k] = x[2 * (a + k) + 1];
+      const double g0 = X[k] * u0 + Y[k] * u1 + u3, g1 = X[k] * u1 + Y[k] * u2 + u4;
+      const double q = 4 * (g0 * g0 + g1 * g1);
+      const double iq = q > 0 ? 1.0 / q : 0.0;
+      const double r = X[k] * (g0 + u3) + Y[k] * (g1 + u4) + u5;
+      W[k] = w[a + k] * iq;
+      C[k] = W[k] * r * r * iq;
+    }
+    for (int k = 0; k < L; ++k) {
+      const double X2 = X[k] * X[k], XY = X[k] * Y[k], Y2 = Y[k] * Y[k];
+      const double wY = W[k] * Y[k], wY2 = W[k] * Y2, wX = W[k] * X[k], wX2 = W[k] * X2,
+                   wXY = W[k] * XY;
+      S[0][k] += W[k]; S[1][k] += wY; S[2][k] += wY2; S[3][k] += wY2 * Y[k]; S[4][k] += wY2 * Y2;
+      S[5][k] += wX; S[6][k] += wXY; S[7][k] += wXY * Y[k]; S[8][k] += wXY * Y2;
+      S[9][k] += wX2; S[10][k] += wX2 * Y[k]; S[11][k] += wX2 * Y2;
+      S[12][k] += wX2 * X[k]; S[13][k] += wX2 * XY;
+      S[14][k] += wX2 * X2;
+      const double c = C[k];
+      T[0][k] += c * X2; T[1][k] += c * XY; T[2][k] += c * Y2; T[3][k] += c * X[k];
+      T[4][k] += c * Y[k]; T[5][k] += c;
+    }
+  }
+  double s[15], t[6];
+  for (int i = 0; i < 15; ++i) { s[i] = 0.0; for (int k = 0; k < L; ++k) s[i] += S[i][k]; }
+  for (int i = 0; i < 6; ++i) { t[i] = 0.0; for (int k = 0; k < L; ++k) t[i] += T[i][k]; }
+  for (; a < N; ++a) {
     const double wa = w[a];
     if (wa == 0.0) continue;
     const double X = x[2 * a], Y = x[2 * a + 1];
     const double g0 = X * u0 + Y * u1 + u3, g1 = X * u1 + Y * u2 + u4;
     const double q = 4 * (g0 * g0 + g1 * g1);
-    const double W = q > 0 ? wa / q : 0.0;
-    const double r = X * (g0 + u3) + Y * (g1 + u4) + u5;  // (u, xi)
-    const double c = W * (q > 0 ? r * r / q : 0.0);         // w W^2 r^2
+    const double iq = q > 0 ? 1.0 / q : 0.0;
+    const double W = wa * iq;
+    const double r = X * (g0 + u3) + Y * (g1 + u4) + u5;
+    const double c = W * r * r * iq;
     const double X2 = X * X, XY = X * Y, Y2 = Y * Y;
     const double wY = W * Y, wY2 = W * Y2, wX = W * X, wX2 = W * X2, wXY = W * XY;
     s[0] += W; s[1] += wY; s[2] += wY2; s[3] += wY2 * Y; s[4] += wY2 * Y2;
