@@ -137,6 +137,65 @@ def _points(data) -> np.ndarray:
     return as_points(data, 2)
 
 
+def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, options,
+                     n_threads) -> ConicFit:
+    """Point sets of different sizes (a list of (N_i, 2) arrays) fitted as one batch, each
+    on its own points (offsets into one array, no padding: every problem gives bitwise the
+    result it gives alone); residuals come back padded with NaN to (B, max N_i), as on the
+    NumPy path."""
+    if cov is not None and np.ndim(cov) > 2:
+        raise ShapeError("with point sets of different sizes, cov must be one (d, d) matrix")
+    arrs = [as_points(p, 2) for p in sets]
+    lengths = np.array([a.shape[0] for a in arrs], dtype=np.int64)
+    x = np.ascontiguousarray(np.concatenate(arrs, axis=0))
+    off = np.zeros(len(arrs) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=off[1:])
+    wf = None
+    if weights is not None:
+        if not isinstance(weights, (list, tuple)) or len(weights) != len(arrs):
+            raise ShapeError("with point sets of different sizes, weights must be a list too")
+        wf = np.ascontiguousarray(np.concatenate(
+            [as_weights(w, (int(n),)) for w, n in zip(weights, lengths)]))
+    cf = None
+    if cov is not None:
+        cf = np.ascontiguousarray(np.broadcast_to(as_point_cov(cov, (x.shape[0],), 2), (x.shape[0], 2, 2)))
+    opts = _options(options)
+    want_xhat = method == "ml"
+    rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
+        x, off, wf, cf, None, _METHOD_IDS[method], float(model.f0), tol, max_iter, *opts,
+        want_xhat, n_threads,
+    )
+    b, nmax = len(arrs), int(lengths.max())
+    pad = np.full((b, nmax), np.nan)
+    mask = np.arange(nmax)[None, :] < lengths[:, None]
+    pad[mask] = resid
+    xpad = np.full((b, nmax, 2), np.nan)
+    xpad[mask] = x
+    wpad = np.zeros((b, nmax))
+    wpad[mask] = 1.0 if wf is None else wf
+    xhpad = None
+    if xhat is not None:
+        xhpad = np.full((b * nmax, 2), np.nan)
+        xhpad[mask.reshape(-1)] = xhat
+    res = object.__new__(NativeConicFit)
+    d = res.__dict__
+    _fields(d, rec, ints, pad.reshape(-1), (b,), nmax)
+    cpad = None if cf is None else np.broadcast_to(as_point_cov(cov, (b, nmax), 2), (b, nmax, 2, 2)).reshape(-1, 2, 2)
+    d.update(method=method, model=model, _n_not_ok=n_not_ok,
+             _raw=(rec, ints, pad.reshape(-1), xhpad, (b,), nmax, xpad, wpad.reshape(-1), cpad),
+             _core_args=(x, off, wf, cf, float(model.f0), n_threads))
+    d["_cov_fn"] = res._native_cov
+    return res
+
+
+def _options(options) -> tuple:
+    if not options:
+        return _DEFAULT_OPTS
+    return (_INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
+            bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
+            _STARTS.get(options.get("starts", "best"), 0))
+
+
 def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, options,
                      n_threads) -> ConicFit:
     """:func:`geomfit.fit` of a :class:`~geomfit.ConicModel` on a native kernel
@@ -170,12 +229,7 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     f0 = float(model.f0)
     want_xhat = method == "ml"
     c = _core or core()
-    if options:
-        opts = (_INIT.get(options.get("init", "taubin"), 0), bool(options.get("stabilized", False)),
-                bool(options.get("safeguard", True)), _INNER.get(options.get("inner", "fns"), 0),
-                _STARTS.get(options.get("starts", "best"), 0))
-    else:
-        opts = _DEFAULT_OPTS
+    opts = _options(options)
     rec, ints, resid, xhat, n_not_ok = c.fit_conic(
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat, n_threads,
     )

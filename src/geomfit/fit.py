@@ -194,6 +194,19 @@ def _fit(model, data, method, weights, cov, tol, max_iter, u0, errors, normalize
     nthr = _native.check_threads(n_threads)
     if backend != "numpy":
         if _native.has_kernel(model, spec.name, options, normalize_data):
+            sets = None if type(data) is np.ndarray or u0 is not None else ragged_sets(data, 2)
+            if sets is not None:
+                res = _native.fit_conic_ragged(
+                    model, sets, spec.name, weights=weights, cov=cov, tol=tol,
+                    max_iter=max_iter, options=options, n_threads=nthr,
+                )
+                if hyperaccurate:
+                    from .corrections import hyperaccurate_correction
+
+                    pdata, pw = _pad_if_ragged(data, weights, cov, 2)
+                    res = hyperaccurate_correction(res, pdata, weights=pw, cov=cov)
+                _handle_errors(res, errors)
+                return res
             if type(data) is not np.ndarray:
                 data, weights = _pad_if_ragged(data, weights, cov, model.point_dim)
             res = _native.fit_conic_native(

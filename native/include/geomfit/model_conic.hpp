@@ -275,8 +275,9 @@ inline void conic_fns_matrices(const double* x, const double* w, int N, const Ve
       const double q = 4 * (g0 * g0 + g1 * g1);
       const double iq = q > 0 ? 1.0 / q : 0.0;
       const double r = X[k] * (g0 + u3) + Y[k] * (g1 + u4) + u5;
-      W[k] = w[a + k] * iq;
-      C[k] = W[k] * r * r * iq;
+      const bool use = w[a + k] != 0.0;  // (a zero weight contributes nothing, even 0 * inf)
+      W[k] = use ? w[a + k] * iq : 0.0;
+      C[k] = use ? W[k] * r * r * iq : 0.0;
     }
     for (int k = 0; k < L; ++k) {
       const double X2 = X[k] * X[k], XY = X[k] * Y[k], Y2 = Y[k] * Y[k];
