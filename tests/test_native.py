@@ -251,3 +251,22 @@ def test_sanitized_build_is_the_one_loaded():
     path = os.environ.get("GEOMFIT_CORE")
     if path:
         assert os.path.samefile(_native.core().__file__, path)
+
+
+@pytest.mark.parametrize("kw", [{}, {"inner": "heiv"}, {"stabilized": True}])
+def test_native_ml_corrected_points(kw):
+    """ml's corrected points x_hat and reprojection error E against the NumPy path."""
+    x = arcs(20, n=40, sigma=0.7, arc=(0, 3.0), seed=21)
+    nat = geomfit.fit_conic(x, "ml", backend="native", errors="nan", **kw)
+    ref = geomfit.fit_conic(x, "ml", backend="numpy", errors="nan", **kw)
+    compare(nat, ref)
+    np.testing.assert_allclose(nat.x_hat, ref.x_hat, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(nat.reprojection_error, ref.reprojection_error, rtol=1e-8)
+    # x_hat lies on the fitted conic
+    un = nat._extra["u_norm"]
+    nm = nat._extra["norm"]
+    xn = (nat.x_hat - nm[:, None, :2]) / nm[:, None, 2:3]
+    X, Y = xn[..., 0], xn[..., 1]
+    alg = (un[:, None, 0] * X * X + 2 * un[:, None, 1] * X * Y + un[:, None, 2] * Y * Y
+           + 2 * un[:, None, 3] * X + 2 * un[:, None, 4] * Y + un[:, None, 5])
+    assert np.max(np.abs(alg)) < 1e-10

@@ -28,7 +28,7 @@ _METHOD_IDS = {
     "direct_ellipse": 10, "guaranteed_ellipse": 11,
 }
 #: the conic methods that have a native kernel (backend="auto" uses it)
-NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "heiv", "pgn", "iterative_reweight",
+NATIVE_METHODS = ("ls", "taubin", "hyper_ls", "fns", "ml", "heiv", "pgn", "iterative_reweight",
                   "renormalization", "hyper_renormalization", "direct_ellipse",
                   "guaranteed_ellipse")
 #: options each kernel understands (any other option: the NumPy path)

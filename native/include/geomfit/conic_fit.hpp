@@ -154,13 +154,14 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     }
   }
   rec[R_WFAC] = wfac;
-  // covariances of unused points may hold anything: identity there
+  // covariances of unused points may hold anything: non-finite entries become those of
+  // the identity (as on the NumPy path)
   std::vector<double>& cw = ws.c;
   const double* covw = nullptr;
   if (cov) {
     for (int a = 0; a < N; ++a)
       for (int k = 0; k < 4; ++k)
-        cw[4 * a + k] = ww[a] > 0 ? cov[4 * a + k] : (k == 0 || k == 3 ? 1.0 : 0.0);
+        cw[4 * a + k] = std::isfinite(cov[4 * a + k]) ? cov[4 * a + k] : (k == 0 || k == 3 ? 1.0 : 0.0);
     covw = cw.data();
   }
   // --- normalization: x' = (x - c) / rms, f0 = 1
@@ -315,8 +316,8 @@ inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* re
   const double* covw = nullptr;
   if (in.cov) {
     std::copy(in.cov + 4 * a0, in.cov + 4 * a1, cw.begin());
-    for (int a = 0; a < N; ++a)
-      if (!(ww[a] > 0)) { cw[4 * a] = 1; cw[4 * a + 1] = 0; cw[4 * a + 2] = 0; cw[4 * a + 3] = 1; }
+    for (int k = 0; k < 4 * N; ++k)
+      if (!std::isfinite(cw[k])) cw[k] = (k % 4 == 0 || k % 4 == 3) ? 1.0 : 0.0;
     covw = cw.data();
   }
   Problem<Conic> p;
