@@ -34,6 +34,22 @@ def per_call(fn, calls: int, repeat: int) -> float:
     return best
 
 
+def interleaved(cases, calls, repeat):
+    """Best time per call of each case, the cases taking turns in every round (so that a
+    slow spell of the shared machine hits all of them alike)."""
+    best = {name: np.inf for name, *_ in cases}
+    for _name, fn, *_ in cases:
+        fn()
+    for _ in range(repeat):
+        for name, fn, *rest in cases:
+            n = rest[1] if len(rest) > 1 else calls
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / n)
+    return best
+
+
 def import_time(stmt: str, repeat: int = 5) -> float:
     best = np.inf
     for _ in range(repeat):
@@ -62,33 +78,29 @@ def main(argv=None) -> None:
     batch = truth + rng.standard_normal((args.batch,) + truth.shape)
     batch32 = batch.astype(np.float32)
 
-    t_ams = per_call(lambda: cv2.fitEllipseAMS(one32), args.calls, args.repeat)
-    rows = [("cv2.fitEllipseAMS (float32)", t_ams, None)]
-    try:
-        from skimage.measure import EllipseModel
+    import warnings
 
-        def sk():
-            m = EllipseModel()
-            m.estimate(one)
+    from skimage.measure import EllipseModel
 
-        import warnings
-
+    def sk():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rows.append(("skimage EllipseModel.estimate", per_call(sk, max(args.calls // 10, 20), args.repeat), None))
-    except ImportError:  # pragma: no cover
-        pass
-    targets = {"hyper_ls": 1.0, "fns": 2.0, "fit_ellipse": 2.5, "ml": 10.0}
+            EllipseModel().estimate(one)
+
+    few = max(args.calls // 50, 10)
+    # (name, function, target ratio, calls per round)
     cases = [
-        ("fit_conic(method='hyper_ls')", lambda: geomfit.fit_conic(one, "hyper_ls"), targets["hyper_ls"]),
-        ("fit_conic() (fns)", lambda: geomfit.fit_conic(one), targets["fns"]),
-        ("fit_ellipse()", lambda: geomfit.fit_ellipse(one), targets["fit_ellipse"]),
-        ("fit_conic(method='ml')", lambda: geomfit.fit_conic(one, "ml"), targets["ml"]),
-        ("fit_conic() (fns), backend='numpy'", lambda: geomfit.fit_conic(one, backend="numpy"), None),
+        ("cv2.fitEllipseAMS (float32)", lambda: cv2.fitEllipseAMS(one32), None, args.calls),
+        ("skimage EllipseModel.estimate", sk, None, few),
+        ("fit_conic(method='hyper_ls')", lambda: geomfit.fit_conic(one, "hyper_ls"), 1.0, args.calls),
+        ("fit_conic() (fns)", lambda: geomfit.fit_conic(one), 2.0, args.calls),
+        ("fit_ellipse()", lambda: geomfit.fit_ellipse(one), 2.5, args.calls),
+        ("fit_conic(method='ml')", lambda: geomfit.fit_conic(one, "ml"), 10.0, args.calls // 5),
+        ("fit_conic() (fns), backend='numpy'", lambda: geomfit.fit_conic(one, backend="numpy"), None, few),
     ]
-    for name, fn, target in cases:
-        calls = args.calls if "numpy" not in name else max(args.calls // 50, 10)
-        rows.append((name, per_call(fn, calls, args.repeat), target))
+    best = interleaved(cases, args.calls, args.repeat)
+    t_ams = best[cases[0][0]]
+    rows = [(name, best[name], target) for name, _, target, _ in cases]
     print(f"One problem, N = {args.points} (time per call; ratio to cv2.fitEllipseAMS)\n")
     print("| call | time (us) | ratio | target |")
     print("|---|---|---|---|")
@@ -100,16 +112,19 @@ def main(argv=None) -> None:
         for p in batch32:
             cv2.fitEllipseAMS(p)
 
-    t_loop = min(per_call(ams_loop, 1, 1) for _ in range(max(1, args.repeat // 2)))
+    bcases = [("cv2.fitEllipseAMS loop", ams_loop, None, 1)]
+    for method, target in (("hyper_ls", 4.0), ("fns", 2.0), ("ml", None)):
+        bcases.append((f"fit_conic(batch, '{method}')",
+                       lambda m=method: geomfit.fit_conic(batch, m, errors="nan"), target, 1))
+    bbest = interleaved(bcases, 1, max(2, args.repeat // 2))
+    t_loop = bbest[bcases[0][0]]
     print(f"\nBatched, {args.batch} x {args.points} (throughput relative to a cv2.fitEllipseAMS loop)\n")
     print("| call | time per fit (us) | throughput ratio | target |")
     print("|---|---|---|---|")
-    print(f"| cv2.fitEllipseAMS loop | {t_loop / args.batch * 1e6:.2f} | 1.00x | |")
-    for method, target in (("hyper_ls", 4.0), ("fns", 2.0), ("ml", None)):
-        t = min(per_call(lambda m=method: geomfit.fit_conic(batch, m, errors="nan"), 1, 1)
-                for _ in range(max(1, args.repeat // 2)))
+    for name, _, target, _ in bcases:
+        t = bbest[name]
         tgt = "" if target is None else f">= {target:g}x"
-        print(f"| fit_conic(batch, '{method}') | {t / args.batch * 1e6:.2f} | {t_loop / t:.2f}x | {tgt} |")
+        print(f"| {name} | {t / args.batch * 1e6:.2f} | {t_loop / t:.2f}x | {tgt} |")
 
     t_np = import_time("import numpy")
     t_gf = import_time("import geomfit")
