@@ -391,7 +391,7 @@ def test_errors_are_raised_before_any_work(monkeypatch):
     monkeypatch.setattr(native, "_core", SpyCore())
     g = good_points(seed=14)
     quiet_fit(g, "fns", backend="numpy")
-    assert calls == [1]  # the spy is in the path (generic)
+    assert calls and set(calls) == {1}  # the spy is in the path (generic; the self-check too)
     calls.clear()
     quiet_fit(g, "fns")
     assert calls == [2]  # ... and the native kernels

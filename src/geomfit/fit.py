@@ -354,12 +354,23 @@ def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, norma
             else:
                 ex = _conic_norm_extra(model, xg, xd, wg, sd, u_deg, kd, ug)
             extra_parts[-1] = {**extra_parts[-1], **ex}
+        rg = s_dist * (scale * flip)[:, None]
+        rg = np.where(finite[gi], rg, np.nan)
+        if isinstance(model, ConicModel):
+            # self-check: the returned u must reproduce the residuals in the user's
+            # coordinates (docs/native.md, "Self-check"); else NUMERICAL, flagged
+            unrep = ~failed & ~_reproduces(model, xg, wg, cg, ug, rg, ex["norm"][:, 2])
+            if unrep.any():
+                st = np.where(unrep, int(Status.NUMERICAL), st)
+                failed = failed | unrep
+                ug = np.where(unrep[:, None], np.nan, ug)
+                extra_parts[-1]["unrepresentable"] = unrep
+                for key in ("u_norm",):
+                    extra_parts[-1][key] = np.where(unrep[:, None], np.nan, extra_parts[-1][key])
         u[gi] = ug
         status[gi] = st
         n_iter[gi] = out.n_iter
         cost[gi] = np.where(failed, np.nan, jcost * scale**2)
-        rg = s_dist * (scale * flip)[:, None]
-        rg = np.where(finite[gi], rg, np.nan)
         resid[gi] = np.where(failed[:, None], np.nan, rg)
         cov_parts.append((lambda prob=prob: prob, un, kmat, scale, gi, failed))
 
@@ -409,6 +420,31 @@ def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, norma
         res = hyperaccurate_correction(res, data, weights=weights, cov=cov)
     _handle_errors(res, errors)
     return res
+
+
+#: the returned u must reproduce the Sampson residuals in the user's coordinates to this
+#: fraction of (RMS radius + |residual|), median over the points (the kernels' rule)
+SELF_CHECK_RTOL = 1e-6
+
+
+def _reproduces(model, x, w, cov, ug, r, rms) -> np.ndarray:
+    """(P,) bool: the user-coordinate conic ``ug`` reproduces the residuals ``r`` (pixels)
+    of the normalized fit: median over the used points of |r_user - r| / (rms + |r|) at most
+    :data:`SELF_CHECK_RTOL` (True for problems with non-finite ``ug``: judged elsewhere)."""
+    good = np.isfinite(ug).all(axis=-1)
+    if not good.any():
+        return np.ones(ug.shape[0], dtype=bool)
+    with np.errstate(all="ignore"):
+        prob = build_problem(model, np.where(np.isfinite(x), x, 0.0), w, cov)
+        s_user, _ = prob.sampson(np.where(good[:, None], ug, 0.0))
+        e = np.abs(s_user - r) / (rms[:, None] + np.abs(r))
+    e = np.where(np.isnan(e), np.inf, e)
+    e = np.where((w > 0) & np.isfinite(r), e, np.nan)
+    med = np.full(ug.shape[0], 0.0)
+    have = np.isfinite(e).any(axis=-1) | np.isinf(e).any(axis=-1)
+    if have.any():
+        med[have] = np.nanmedian(e[have], axis=-1)
+    return ~good | (med <= SELF_CHECK_RTOL)
 
 
 def _conic_norm_extra(model, x, xn, w, scale, un, kmat, ug) -> dict:
