@@ -755,12 +755,12 @@ def fit_ellipse(
                    backend, n_threads, options)
     fast = _native.ellipse_check(res)
     if fast is not None:  # a native result of ellipses only (the common case): no copies
-        out = object.__new__(type(res))
-        out.__dict__.update(res.__dict__)
-        out.__dict__["_extra_more"] = {"ellipse_fallback": fast, "fallback_method": fallback}
-        out.__dict__.pop("_extra", None)
-        _handle_errors(out, errors)
-        return out
+        d = res.__dict__  # (res was made for this call: annotate it in place)
+        d["_extra_more"] = {"ellipse_fallback": fast, "fallback_method": fallback}
+        d.pop("_extra", None)
+        if d.get("_n_not_ok"):
+            _handle_errors(res, errors)
+        return res
     return _fit_ellipse_fallback(res, model, points, weights, cov, tol, max_iter, errors,
                                  fallback, backend, n_threads)
 

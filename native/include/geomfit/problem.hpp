@@ -282,15 +282,31 @@ template <class Model> struct Problem {
   double sampson(const Vec<n>& u, double* s) const {
     double j = 0.0;
     if constexpr (std::is_same_v<Model, Conic>) {
-      if (!cov) {
+      if (!cov) {  // (four lanes of partial sums, combined in a fixed order: vectorizable)
         const double f = model.f0;
-        for (int a = 0; a < N; ++a) {
-          const double X = x[2 * a], Y = x[2 * a + 1];
-          const double t0 = 2 * (X * u[0] + Y * u[1] + f * u[3]);
-          const double t1 = 2 * (X * u[1] + Y * u[2] + f * u[4]);
-          const double q = t0 * t0 + t1 * t1;
-          const double r = residual(a, u);
-          const double sa = q > 0 ? r / std::sqrt(q) : (r == 0.0 ? 0.0 : kInf);
+        const double u0 = u[0], u1 = u[1], u2 = u[2], u3 = f * u[3], u4 = f * u[4], u5 = f * f * u[5];
+        constexpr int L = 4;
+        double jl[L] = {0.0, 0.0, 0.0, 0.0};
+        int a = 0;
+        auto one = [&](int b) {
+          const double X = x[2 * b], Y = x[2 * b + 1];
+          const double g0 = X * u0 + Y * u1 + u3, g1 = X * u1 + Y * u2 + u4;
+          const double q = 4 * (g0 * g0 + g1 * g1);
+          const double r = X * (g0 + u3) + Y * (g1 + u4) + u5;
+          return q > 0 ? r / std::sqrt(q) : (r == 0.0 ? 0.0 : kInf);
+        };
+        for (; a + L <= N; a += L) {
+          double sa[L];
+          for (int k = 0; k < L; ++k) sa[k] = one(a + k);
+          for (int k = 0; k < L; ++k) {
+            if (s) s[a + k] = sa[k];
+            const double wk = w[a + k];
+            jl[k] += wk > 0 ? wk * sa[k] * sa[k] : 0.0;
+          }
+        }
+        j = (jl[0] + jl[1]) + (jl[2] + jl[3]);
+        for (; a < N; ++a) {
+          const double sa = one(a);
           if (s) s[a] = sa;
           if (w[a] > 0) j += w[a] * sa * sa;
         }
