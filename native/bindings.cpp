@@ -45,7 +45,7 @@ static void check_offsets(const IArr& offsets, std::int64_t total) {
 static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,
                            std::optional<CArr> u0, int method, double f0, double tol, int max_iter,
                            int init, bool stabilized, bool safeguard, int inner, int starts,
-                           bool want_xhat, int n_threads) {
+                           bool want_xhat, bool hyperaccurate, int n_threads) {
   if (x.ndim() != 2 || x.shape(1) != 2) throw std::invalid_argument("x must be (T, 2)");
   const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
   check_offsets(offsets, T);
@@ -75,6 +75,7 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
   opt.safeguard = safeguard;
   opt.inner = inner;
   opt.starts = starts;
+  opt.hyperaccurate = hyperaccurate;
   {
     nb::gil_scoped_release release;
     const int threads = resolve_threads(n_threads, P, T);
@@ -120,7 +121,7 @@ NB_MODULE(_core, m) {
         nb::arg("cov").none(), nb::arg("u0").none(), nb::arg("method"), nb::arg("f0"),
         nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),
         nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
-        nb::arg("n_threads"));
+        nb::arg("hyperaccurate"), nb::arg("n_threads"));
   m.def("conic_cov", &conic_cov, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
         nb::arg("cov").none(), nb::arg("rec"), nb::arg("ints"), nb::arg("f0"),
         nb::arg("n_threads"));

@@ -233,7 +233,7 @@ def test_kernel_rejects_malformed_arrays():
     """The binding checks what it must to stay memory-safe."""
     core = _native.core()
     x = np.zeros((10, 2))
-    args = (None, None, None, 3, 600.0, 1e-10, 100, 0, False, True, 0, 0, False, 1)
+    args = (None, None, None, 3, 600.0, 1e-10, 100, 0, False, True, 0, 0, False, False, 1)
     with pytest.raises(ValueError):
         core.fit_conic(x, np.array([0, 11], dtype=np.int64), *args)
     with pytest.raises(ValueError):
@@ -270,3 +270,20 @@ def test_native_ml_corrected_points(kw):
     alg = (un[:, None, 0] * X * X + 2 * un[:, None, 1] * X * Y + un[:, None, 2] * Y * Y
            + 2 * un[:, None, 3] * X + 2 * un[:, None, 4] * Y + un[:, None, 5])
     assert np.max(np.abs(alg)) < 1e-10
+
+
+@pytest.mark.parametrize("method", ["fns", "ml", "heiv", "pgn"])
+def test_native_hyperaccurate_correction(method):
+    """hyperaccurate=True: the kernel's correction against the NumPy path's."""
+    x = arcs(12, n=30, sigma=0.8, arc=(0, 2.5), seed=31)
+    w = np.random.default_rng(32).uniform(0.5, 2.0, (12, 30))
+    for kw in ({}, {"weights": w}):
+        nat = geomfit.fit_conic(x, method, hyperaccurate=True, backend="native", errors="nan", **kw)
+        ref = geomfit.fit_conic(x, method, hyperaccurate=True, backend="numpy", errors="nan", **kw)
+        compare(nat, ref)
+        assert nat._extra["hyperaccurate"] is True
+        assert np.all(u_dist(nat._extra["uncorrected_u"], ref._extra["uncorrected_u"]) < 1e-9)
+        assert np.all(u_dist(nat.u, nat._extra["uncorrected_u"]) > 1e-7)  # it did correct
+        if method == "ml":
+            np.testing.assert_allclose(nat.x_hat, ref.x_hat, rtol=0, atol=1e-7)
+            np.testing.assert_allclose(nat.reprojection_error, ref.reprojection_error, rtol=1e-8)

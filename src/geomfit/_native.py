@@ -138,7 +138,7 @@ def _points(data) -> np.ndarray:
 
 
 def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, options,
-                     n_threads) -> ConicFit:
+                     n_threads, hyperaccurate=False) -> ConicFit:
     """Point sets of different sizes (a list of (N_i, 2) arrays) fitted as one batch, each
     on its own points (offsets into one array, no padding: every problem gives bitwise the
     result it gives alone); residuals come back padded with NaN to (B, max N_i), as on the
@@ -163,7 +163,7 @@ def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, option
     want_xhat = method == "ml"
     rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
         x, off, wf, cf, None, _METHOD_IDS[method], float(model.f0), tol, max_iter, *opts,
-        want_xhat, n_threads,
+        want_xhat, hyperaccurate, n_threads,
     )
     b, nmax = len(arrs), int(lengths.max())
     pad = np.full((b, nmax), np.nan)
@@ -181,7 +181,7 @@ def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, option
     d = res.__dict__
     _fields(d, rec, ints, pad.reshape(-1), (b,), nmax)
     cpad = None if cf is None else np.broadcast_to(as_point_cov(cov, (b, nmax), 2), (b, nmax, 2, 2)).reshape(-1, 2, 2)
-    d.update(method=method, model=model, _n_not_ok=n_not_ok,
+    d.update(method=method, model=model, _n_not_ok=n_not_ok, _hyper=hyperaccurate,
              _raw=(rec, ints, pad.reshape(-1), xhpad, (b,), nmax, xpad, wpad.reshape(-1), cpad),
              _core_args=(x, off, wf, cf, float(model.f0), n_threads))
     d["_cov_fn"] = res._native_cov
@@ -197,7 +197,7 @@ def _options(options) -> tuple:
 
 
 def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, options,
-                     n_threads) -> ConicFit:
+                     n_threads, hyperaccurate=False) -> ConicFit:
     """:func:`geomfit.fit` of a :class:`~geomfit.ConicModel` on a native kernel
     (arguments already checked by the façade, but for the arrays)."""
     x = _points(data)
@@ -231,12 +231,13 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     c = _core or core()
     opts = _options(options)
     rec, ints, resid, xhat, n_not_ok = c.fit_conic(
-        xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat, n_threads,
+        xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat,
+        hyperaccurate, n_threads,
     )
     res = object.__new__(NativeConicFit)
     _fields(res.__dict__, rec, ints, resid, bshape, npts)
     res.__dict__.update(
-        method=method, model=model, _n_not_ok=n_not_ok,
+        method=method, model=model, _n_not_ok=n_not_ok, _hyper=hyperaccurate,
         _raw=(rec, ints, resid, xhat, bshape, npts, x, wf, cf),
         _core_args=(xf, off, wf, cf, f0, n_threads),
     )
@@ -313,6 +314,9 @@ class NativeConicFit(ConicFit):
                 val["unrestricted_u"] = self.u
                 ok = np.asarray(self.ok)
                 val["unrestricted_type"] = np.where(ok, self.ellipse.conic_type, 5)
+            if self.__dict__.get("_hyper"):
+                val["uncorrected_u"] = rec[:, 24:30].reshape(bshape + (6,))
+                val["hyperaccurate"] = True
             flags = ints[:, 2]
             if flags.any():
                 val["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)
@@ -375,7 +379,7 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
     want_xhat = method == "ml"
     rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
         xf, off, None, None, None, _METHOD_IDS[method], f0, tol, max_iter, 0, False, True, 0,
-        0, want_xhat, nthr,
+        0, want_xhat, False, nthr,
     )
     res = object.__new__(NativeConicFit)
     d = res.__dict__

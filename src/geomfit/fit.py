@@ -199,24 +199,16 @@ def _fit(model, data, method, weights, cov, tol, max_iter, u0, errors, normalize
                 res = _native.fit_conic_ragged(
                     model, sets, spec.name, weights=weights, cov=cov, tol=tol,
                     max_iter=max_iter, options=options, n_threads=nthr,
+                    hyperaccurate=hyperaccurate,
                 )
-                if hyperaccurate:
-                    from .corrections import hyperaccurate_correction
-
-                    pdata, pw = _pad_if_ragged(data, weights, cov, 2)
-                    res = hyperaccurate_correction(res, pdata, weights=pw, cov=cov)
                 _handle_errors(res, errors)
                 return res
             if type(data) is not np.ndarray:
                 data, weights = _pad_if_ragged(data, weights, cov, model.point_dim)
             res = _native.fit_conic_native(
                 model, data, spec.name, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
-                u0=u0, options=options, n_threads=nthr,
+                u0=u0, options=options, n_threads=nthr, hyperaccurate=hyperaccurate,
             )
-            if hyperaccurate:
-                from .corrections import hyperaccurate_correction
-
-                res = hyperaccurate_correction(res, data, weights=weights, cov=cov)
             _handle_errors(res, errors)
             return res
         if backend == "native":

@@ -45,9 +45,10 @@ struct ConicInput {
 //       u' and the similarity, accurate far from the origin)
 //   ints (P, kInts) int64: status | n_iter | flags (ResultFlags)
 //   resid (T,) signed Sampson distances in pixels (NaN at non-finite points)
-constexpr int kRec = 24, kInts = 3;
+//       | u and u' before the hyperaccurate correction (the same without it)
+constexpr int kRec = 36, kInts = 3;
 enum RecCol : int { R_U = 0, R_UN = 6, R_NORM = 12, R_COST = 15, R_SIGMA = 16, R_WFAC = 17,
-                    R_ELL = 18, R_TYPE = 23 };
+                    R_ELL = 18, R_TYPE = 23, R_U0 = 24, R_UN0 = 30 };
 enum IntCol : int { I_STATUS = 0, I_NITER = 1, I_FLAGS = 2 };
 
 struct ConicOutput {
@@ -60,7 +61,9 @@ struct ConicOutput {
 inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const ConicOutput& o,
                         int status) {
   double* r = o.rec + kRec * i;
-  for (int k = 0; k < 6; ++k) { r[R_U + k] = kNaN; r[R_UN + k] = kNaN; }
+  for (int k = 0; k < 6; ++k) {
+    r[R_U + k] = kNaN; r[R_UN + k] = kNaN; r[R_U0 + k] = kNaN; r[R_UN0 + k] = kNaN;
+  }
   o.ints[kInts * i + I_STATUS] = status;
   r[R_COST] = kNaN;
   r[R_SIGMA] = kNaN;
@@ -210,6 +213,18 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     fill_failed(i, a0, a1, o, st);
     return;
   }
+  // --- the hyperaccurate correction of an ML estimate (corrections.py): u <- N[u - D_c u];
+  // ml's corrected points become the foot points of the corrected curve
+  const Vec<6> u_ml = res.u;
+  if (opt.hyperaccurate) {
+    Vec<6> du;
+    if (hyperaccurate_delta(p, res.u, du)) {
+      Vec<6> ut;
+      for (int k = 0; k < 6; ++k) ut[k] = res.u[k] - du[k];
+      if (normalize<6>(ut) && all_finite<6>(ut)) res.u = ut;
+    }
+    if (res.has_xhat) ml_detail::foot_points(p, res.u, nullptr, ws.xh.data(), ws.tmp.data());
+  }
   // --- outputs in the user's coordinates
   double* s = ws.s.data();
   const double jn = p.sampson(res.u, s);
@@ -221,6 +236,14 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   Vec<6> un = res.u;
   if (flip < 0) for (auto& v : un) v = -v;  // u' with the same orientation as u
   for (int k = 0; k < 6; ++k) { rec[R_U + k] = uu[k]; rec[R_UN + k] = un[k]; }
+  {  // the estimate before the correction (the same vector without it), signed like u
+    Vec<6> u0r = conic_to_user(u_ml, cx, cy, r_eff, in.f0);
+    normalize<6>(u0r);
+    Vec<6> u0c = u0r;
+    Conic::canonical_sign(u0c);
+    const double f2 = dot<6>(u0c, u0r) < 0 ? -1.0 : 1.0;
+    for (int k = 0; k < 6; ++k) { rec[R_U0 + k] = u0c[k]; rec[R_UN0 + k] = f2 * u_ml[k]; }
+  }
   {
     double ell[5];
     rec[R_TYPE] = conic_to_ellipse(un, ell);
@@ -325,7 +348,7 @@ inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* re
   p.N = N; p.x = xw; p.w = ww; p.cov = covw;
   p.prepare(ws);
   Vec<6> u;
-  for (int k = 0; k < 6; ++k) u[k] = rec[R_UN + k];
+  for (int k = 0; k < 6; ++k) u[k] = rec[R_UN0 + k];  // (the covariance of the estimate itself)
   double* q = ws.q.data();
   p.vu(u, q);
   for (int a = 0; a < N; ++a) q[a] = q[a] > 0 ? 1.0 / q[a] : 0.0;

@@ -24,6 +24,7 @@ struct Options {
   int inner = 0;      // ml: inner minimizer of J (0 = fns, 1 = heiv, 2 = pgn)
   int starts = 0;     // guaranteed_ellipse: extra start values (0 = the method's default)
   const double* u0 = nullptr;  // start value in the method's coordinates (Init::Given)
+  bool hyperaccurate = false;  // the driver applies the hyperaccurate correction after the method
 };
 
 template <int n> struct Output {

@@ -312,6 +312,7 @@ template <class Model> Output<Model::n> ml(const Problem<Model>& p, const Option
 template <class Model>
 bool hyperaccurate_delta(const Problem<Model>& p, const Vec<Model::n>& u, Vec<Model::n>& du) {
   constexpr int n = Model::n, d = Model::d;
+  p.ensure();
   Mat<n> m, l;
   p.fns_matrices(u, m, l);
   symmetrize<n>(m);
