@@ -289,49 +289,89 @@ template <int n> inline int null_count(const Vec<n>& w) {
 // N u = mu M u, eigenvector of largest |mu| (M symmetric PSD; N symmetric, maybe
 // indefinite).  M with exactly one null direction: that direction (mu = inf).  The exact
 // path of _linalg.gen_eig_max.  `eigm`: M's decomposition when the caller has it.
-// Eigenvector of the eigenvalue of largest magnitude of a symmetric matrix by repeated
-// squaring (5 squarings: the ratio of the two largest |eigenvalues| is raised to the 32nd
-// power) and two power steps; accepted only if ||C v - mu v|| < 1e-12 |mu| (else false:
-// the caller takes the full decomposition).  About 5x cheaper than eigh at n = 6.
-template <int n> inline bool top_eigvec(const Mat<n>& c, Vec<n>& v) {
-  const double sc = max_abs<n>(c);
-  if (!(sc > 0) || !std::isfinite(sc)) return false;
-  Mat<n> p = c;
-  for (auto& x : p) x /= sc;
-  for (int k = 0; k < 5; ++k) {
-    Mat<n> q = zeros<n>();
-    for (int i = 0; i < n; ++i)
-      for (int j = i; j < n; ++j) {
-        double acc = 0.0;
-        for (int l = 0; l < n; ++l) acc += p[i * n + l] * p[l * n + j];
-        q[i * n + j] = acc;
-      }
-    mirror_upper<n>(q);
-    const double m = max_abs<n>(q);
-    if (!(m > 0) || !std::isfinite(m)) return false;
-    for (auto& x : q) x /= m;
-    p = q;
+// Dominant eigenvector of k (real spectrum) by five squarings of k / max|k|, the column of
+// largest norm of the (near rank-one) power and two power steps (_linalg._top_by_squaring).
+// Returns the relative residual ||k v - mu v|| / |mu| (NaN where unknown).
+template <int n> inline double top_by_squaring(const Mat<n>& k, Vec<n>& v) {
+  auto scale_by_max = [](Mat<n>& m) {
+    const double mx = max_abs<n>(m);
+    for (auto& x : m) x /= mx;  // mx = 0 or non-finite: NaN, caught by the residual
+  };
+  Mat<n> p = k;
+  scale_by_max(p);
+  for (int s = 0; s < 5; ++s) {
+    p = matmul<n>(p, p);
+    scale_by_max(p);
   }
-  int best = 0;
-  double bn = -1.0;
+  int col = 0;
+  double best = -1.0;
   for (int j = 0; j < n; ++j) {
-    double s = 0.0;
-    for (int i = 0; i < n; ++i) s += p[i * n + j] * p[i * n + j];
-    if (s > bn) { bn = s; best = j; }
+    double c = 0.0;
+    for (int i = 0; i < n; ++i) c += p[i * n + j] * p[i * n + j];
+    if (c > best) { best = c; col = j; }  // first maximum (np.argmax); NaN never wins
   }
-  v = column<n>(p, best);
-  if (!normalize<n>(v)) return false;
-  for (int k = 0; k < 2; ++k) {
-    Vec<n> kv = matvec<n>(c, v);
-    if (!normalize<n>(kv)) return false;
-    if (dot<n>(kv, v) < 0) for (auto& x : kv) x = -x;
-    v = kv;
+  v = column<n>(p, col);
+  normalize<n>(v);
+  for (int it = 0; it < 2; ++it) {
+    Vec<n> kv = matvec<n>(k, v);
+    normalize<n>(kv);
+    const double sd = dot<n>(kv, v);
+    const double sg = sd > 0 ? 1.0 : (sd < 0 ? -1.0 : (sd == 0.0 ? 0.0 : kNaN));
+    for (int i = 0; i < n; ++i) v[i] = kv[i] * sg;
   }
-  const Vec<n> kv = matvec<n>(c, v);
+  const Vec<n> kv = matvec<n>(k, v);
   const double mu = dot<n>(v, kv);
-  double r = 0.0;
-  for (int i = 0; i < n; ++i) r += (kv[i] - mu * v[i]) * (kv[i] - mu * v[i]);
-  return std::sqrt(r) < 1e-12 * std::fabs(mu) && all_finite<n>(v);
+  Vec<n> r;
+  for (int i = 0; i < n; ++i) r[i] = kv[i] - mu * v[i];
+  return norm<n>(r) / std::fabs(mu);
+}
+
+// The dominant eigenvector where top_by_squaring settles (residual < 1e-12); false where
+// it does not (the caller then takes a full decomposition).
+template <int n> inline bool top_eigvec(const Mat<n>& c, Vec<n>& v) {
+  return top_by_squaring<n>(c, v) < 1e-12 && all_finite<n>(v);
+}
+
+// Solve A X = B for a matrix of right-hand sides (LU with partial pivoting; B overwritten
+// by X); false on an exactly zero pivot or non-finite data / result (_linalg.safe_solve).
+template <int n> inline bool solve_mat(Mat<n> a, Mat<n>& b) {
+  for (int k = 0; k < n; ++k) {
+    int piv = k;
+    double best = std::fabs(a[k * n + k]);
+    for (int i = k + 1; i < n; ++i)
+      if (std::fabs(a[i * n + k]) > best) { best = std::fabs(a[i * n + k]); piv = i; }
+    if (!(best > 0.0) || !std::isfinite(best)) return false;
+    if (piv != k)
+      for (int j = 0; j < n; ++j) { std::swap(a[k * n + j], a[piv * n + j]); std::swap(b[k * n + j], b[piv * n + j]); }
+    const double inv = 1.0 / a[k * n + k];
+    for (int i = k + 1; i < n; ++i) {
+      const double f = a[i * n + k] * inv;
+      if (f == 0.0) continue;
+      for (int j = k + 1; j < n; ++j) a[i * n + j] -= f * a[k * n + j];
+      for (int j = 0; j < n; ++j) b[i * n + j] -= f * b[k * n + j];
+    }
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    const double inv = 1.0 / a[i * n + i];
+    for (int j = 0; j < n; ++j) {
+      double s = b[i * n + j];
+      for (int k = i + 1; k < n; ++k) s -= a[i * n + k] * b[k * n + j];
+      b[i * n + j] = s * inv;
+    }
+  }
+  return all_finite_m<n>(b);
+}
+
+// The batch path of _linalg.gen_eig_max for N u = mu M u (largest |mu|): K = M^{-1} N and
+// top_by_squaring, accepted where the residual is below 1e-12; false elsewhere (M singular,
+// K not settled: the caller takes gen_eig_max, the exact path).
+template <int n> inline bool gen_eig_max_fast(const Mat<n>& nmat, const Mat<n>& mmat, Vec<n>& u) {
+  Mat<n> k = nmat;
+  if (!solve_mat<n>(mmat, k)) return false;
+  Vec<n> v;
+  if (!(top_by_squaring<n>(k, v) < 1e-12) || !all_finite<n>(v)) return false;
+  u = v;
+  return true;
 }
 
 template <int n>
@@ -384,11 +424,9 @@ template <int n> inline bool pinv_drop_smallest(const Vec<n>& w, const Mat<n>& v
   return all_finite_m<n>(out);
 }
 
-// Rank-r generalized inverse of a symmetric matrix: the r eigenvalues of largest
-// magnitude inverted, the others zeroed (_linalg.pinv_rank).
-template <int n> inline bool pinv_rank(const Mat<n>& a, int r, Mat<n>& out) {
-  Vec<n> w; Mat<n> v;
-  if (!eigh<n>(a, w, v) && !all_finite<n>(w)) { out.fill(kNaN); return false; }
+// Rank-r generalized inverse from a symmetric decomposition (w, v): the r eigenvalues of
+// largest magnitude inverted, the others zeroed (_linalg.pinv_rank).
+template <int n> inline void pinv_rank_from(const Vec<n>& w, const Mat<n>& v, int r, Mat<n>& out) {
   std::array<int, n> idx;
   for (int i = 0; i < n; ++i) idx[i] = i;
   std::stable_sort(idx.begin(), idx.end(),
@@ -398,9 +436,19 @@ template <int n> inline bool pinv_rank(const Mat<n>& a, int r, Mat<n>& out) {
     const int j = idx[t];
     if (w[j] == 0.0) continue;
     const double inv = 1.0 / w[j];
-    for (int a2 = 0; a2 < n; ++a2)
-      for (int b = 0; b < n; ++b) out[a2 * n + b] += v[a2 * n + j] * inv * v[b * n + j];
+    for (int a = 0; a < n; ++a) {
+      const double va = v[a * n + j] * inv;
+      for (int b = a; b < n; ++b) out[a * n + b] += va * v[b * n + j];
+    }
   }
+  mirror_upper<n>(out);
+}
+
+// Rank-r generalized inverse of a symmetric matrix (_linalg.pinv_rank)
+template <int n> inline bool pinv_rank(const Mat<n>& a, int r, Mat<n>& out) {
+  Vec<n> w; Mat<n> v;
+  if (!eigh<n>(a, w, v) && !all_finite<n>(w)) { out.fill(kNaN); return false; }
+  pinv_rank_from<n>(w, v, r, out);
   return true;
 }
 

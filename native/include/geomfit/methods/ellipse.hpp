@@ -16,52 +16,7 @@ namespace ellipse_detail {
 
 // models/conic.py conic_type(u) == ELLIPSE (rtol 1e-10, scale free; u normalized first),
 // for finite u (ellipse_specific.is_real_ellipse)
-inline bool is_real_ellipse(const Vec<6>& u_in) {
-  if (!all_finite<6>(u_in)) return false;
-  Vec<6> u = u_in;
-  if (!normalize<6>(u)) return false;
-  const double a = u[0], b = u[1], c = u[2], d = u[3], e = u[4], f = u[5];
-  const double detq = a * c - b * b;
-  const double qn = a * a + 2 * b * b + c * c;
-  const double detc = a * (c * f - e * e) - b * (b * f - d * e) + d * (b * e - c * d);
-  const double detc_terms = std::fabs(a * c * f) + std::fabs(a * e * e) + std::fabs(b * b * f) +
-                            2 * std::fabs(b * d * e) + std::fabs(c * d * d);
-  constexpr double rtol = 1e-10;
-  if (std::fabs(detc) <= rtol * detc_terms) return false;  // degenerate
-  if (std::fabs(detq) <= rtol * qn) return false;          // parabola
-  return detq > 0 && detc * (a + c) < 0;
-}
-
-// solve the 3x3 system A X = B for three right-hand sides (B columns); LU with partial
-// pivoting as in linalg.hpp solve (false on an exact zero pivot or a non-finite result)
-inline bool solve3_multi(Mat<3> a, Mat<3>& b) {
-  for (int k = 0; k < 3; ++k) {
-    int piv = k;
-    double best = std::fabs(a[k * 3 + k]);
-    for (int i = k + 1; i < 3; ++i)
-      if (std::fabs(a[i * 3 + k]) > best) { best = std::fabs(a[i * 3 + k]); piv = i; }
-    if (!(best > 0.0) || !std::isfinite(best)) return false;
-    if (piv != k)
-      for (int j = 0; j < 3; ++j) {
-        std::swap(a[k * 3 + j], a[piv * 3 + j]);
-        std::swap(b[k * 3 + j], b[piv * 3 + j]);
-      }
-    const double inv = 1.0 / a[k * 3 + k];
-    for (int i = k + 1; i < 3; ++i) {
-      const double f = a[i * 3 + k] * inv;
-      if (f == 0.0) continue;
-      for (int j = k + 1; j < 3; ++j) a[i * 3 + j] -= f * a[k * 3 + j];
-      for (int j = 0; j < 3; ++j) b[i * 3 + j] -= f * b[k * 3 + j];
-    }
-  }
-  for (int col = 0; col < 3; ++col)
-    for (int i = 2; i >= 0; --i) {
-      double s = b[i * 3 + col];
-      for (int j = i + 1; j < 3; ++j) s -= a[i * 3 + j] * b[j * 3 + col];
-      b[i * 3 + col] = s / a[i * 3 + i];
-    }
-  return all_finite_m<3>(b);
-}
+inline bool is_real_ellipse(const Vec<6>& u) { return conic_type(u) == CT_ELLIPSE; }
 
 // ellipse_specific.direct_ellipse_u: min sum w (u, xi)^2 s.t. AC - B^2 = 1 (Halir-Flusser
 // eq. 19-21), the 3x3 problem C1 u1 = mu M_r u1 in the symmetric form M_r^{-1/2} C1 M_r^{-1/2}.
@@ -78,7 +33,7 @@ inline bool direct_ellipse_u(const Mat<6>& m, Vec<6>& u) {
   Mat<3> t;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) t[i * 3 + j] = -s2[j * 3 + i];
-  const bool ok = solve3_multi(s3, t);
+  const bool ok = solve_mat<3>(s3, t);
   if (!ok) t.fill(0.0);
   // reduced scatter matrix M_r = S1 + S2 T
   Mat<3> mr = matmul<3>(s2, t);

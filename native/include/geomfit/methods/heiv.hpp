@@ -11,93 +11,6 @@
 
 namespace geomfit {
 
-namespace heiv_detail {
-
-// K = M^{-1} N by LU with partial pivoting (all n right-hand sides at once); false on an
-// exactly zero pivot or non-finite data / result (_linalg.safe_solve).
-template <int n> inline bool solve_mat(Mat<n> a, const Mat<n>& b, Mat<n>& x) {
-  x = b;
-  for (int k = 0; k < n; ++k) {
-    int piv = k;
-    double best = std::fabs(a[k * n + k]);
-    for (int i = k + 1; i < n; ++i)
-      if (std::fabs(a[i * n + k]) > best) { best = std::fabs(a[i * n + k]); piv = i; }
-    if (!(best > 0.0) || !std::isfinite(best)) return false;
-    if (piv != k)
-      for (int j = 0; j < n; ++j) {
-        std::swap(a[k * n + j], a[piv * n + j]);
-        std::swap(x[k * n + j], x[piv * n + j]);
-      }
-    const double inv = 1.0 / a[k * n + k];
-    for (int i = k + 1; i < n; ++i) {
-      const double f = a[i * n + k] * inv;
-      if (f == 0.0) continue;
-      for (int j = k + 1; j < n; ++j) a[i * n + j] -= f * a[k * n + j];
-      for (int j = 0; j < n; ++j) x[i * n + j] -= f * x[k * n + j];
-    }
-  }
-  for (int i = n - 1; i >= 0; --i) {
-    const double inv = 1.0 / a[i * n + i];
-    for (int c = 0; c < n; ++c) {
-      double s = x[i * n + c];
-      for (int j = i + 1; j < n; ++j) s -= a[i * n + j] * x[j * n + c];
-      x[i * n + c] = s * inv;
-    }
-  }
-  return all_finite_m<n>(x);
-}
-
-template <int n> inline void scale_by_max(Mat<n>& p) {
-  const double mx = max_abs<n>(p);
-  for (auto& v : p) v /= mx;  // mx = 0 or non-finite: NaN, caught by the residual test
-}
-
-// Dominant eigenvector of K (real spectrum) by five squarings, the column of largest norm
-// of the (near rank-one) power, two power steps; returns the relative residual
-// ||K v - mu v|| / |mu| (NaN where unknown) (_linalg._top_by_squaring).
-template <int n> inline double top_by_squaring(const Mat<n>& k, Vec<n>& v) {
-  Mat<n> p = k;
-  scale_by_max<n>(p);
-  for (int s = 0; s < 5; ++s) {
-    p = matmul<n>(p, p);
-    scale_by_max<n>(p);
-  }
-  int col = 0;
-  double best = -1.0;
-  for (int j = 0; j < n; ++j) {
-    double c = 0.0;
-    for (int i = 0; i < n; ++i) c += p[i * n + j] * p[i * n + j];
-    if (c > best) { best = c; col = j; }  // first maximum (np.argmax); NaN never wins
-  }
-  v = column<n>(p, col);
-  normalize<n>(v);
-  for (int it = 0; it < 2; ++it) {
-    Vec<n> kv = matvec<n>(k, v);
-    normalize<n>(kv);
-    const double sd = dot<n>(kv, v);
-    const double sg = sd > 0 ? 1.0 : (sd < 0 ? -1.0 : (sd == 0.0 ? 0.0 : kNaN));
-    for (int i = 0; i < n; ++i) v[i] = kv[i] * sg;
-  }
-  const Vec<n> kv = matvec<n>(k, v);
-  const double mu = dot<n>(v, kv);
-  Vec<n> r;
-  for (int i = 0; i < n; ++i) r[i] = kv[i] - mu * v[i];
-  return norm<n>(r) / std::fabs(mu);
-}
-
-// N u = mu M u for the largest |mu| (_linalg.gen_eig_max): the fast path K = M^{-1} N and
-// repeated squaring, accepted where the residual is below 1e-12; else (M singular, K not
-// settled) the exact path through the eigen-decompositions.
-template <int n> inline bool gen_eig_max_fast(const Mat<n>& nmat, const Mat<n>& mmat, Vec<n>& u) {
-  Mat<n> k;
-  if (solve_mat<n>(mmat, nmat, k)) {
-    const double resid = top_by_squaring<n>(k, u);
-    if (resid < 1e-12 && all_finite<n>(u)) return true;
-  }
-  return gen_eig_max<n>(nmat, mmat, u);
-}
-
-}  // namespace heiv_detail
 
 // HEIV: with M = sum W xi xi^T, L = sum W^2 (u, xi)^2 V0 at the current u, the new u
 // solves L u = mu M u for the largest |mu| (= M u = lambda L u for the smallest lambda);
@@ -112,7 +25,7 @@ template <class Model> Output<Model::n> heiv(const Problem<Model>& p, const Opti
     p.fns_matrices(u, m, l);
     symmetrize<n>(m);
     symmetrize<n>(l);
-    return heiv_detail::gen_eig_max_fast<n>(l, m, un);
+    return gen_eig_max_fast<n>(l, m, un) || gen_eig_max<n>(l, m, un);
   });
   if (opt.safeguard) finish_minimizer(p, u0, out, opt);
   return out;

@@ -73,100 +73,6 @@ template <class Model> inline void weights(const Problem<Model>& p, const Vec<Mo
   }
 }
 
-// Rank-(n-1) generalized inverse from a symmetric decomposition: the n-1 eigenvalues of
-// largest magnitude inverted, the other zeroed (_linalg.pinv_rank(M, n - 1)); non-finite
-// entries zeroed (as reweight.hyper_renormalization_matrix does).
-template <int n> inline void pinv_rank_from(const Vec<n>& w, const Mat<n>& v, Mat<n>& out) {
-  std::array<int, n> idx;
-  for (int i = 0; i < n; ++i) idx[i] = i;
-  std::stable_sort(idx.begin(), idx.end(),
-                   [&](int x, int y) { return std::fabs(w[x]) > std::fabs(w[y]); });
-  out = zeros<n>();
-  for (int t = 0; t < n - 1; ++t) {
-    const int j = idx[t];
-    if (w[j] == 0.0) continue;
-    const double inv = 1.0 / w[j];
-    for (int a = 0; a < n; ++a) {
-      const double va = v[a * n + j] * inv;
-      for (int b = a; b < n; ++b) out[a * n + b] += va * v[b * n + j];
-    }
-  }
-  mirror_upper<n>(out);
-  for (auto& x : out) if (!std::isfinite(x)) x = 0.0;
-}
-
-// K = M^{-1} N by LU with partial pivoting (safe_solve); false on an exactly zero pivot or
-// a non-finite result
-template <int n> inline bool solve_mat(Mat<n> a, Mat<n>& b) {
-  for (int k = 0; k < n; ++k) {
-    int piv = k;
-    double best = std::fabs(a[k * n + k]);
-    for (int i = k + 1; i < n; ++i)
-      if (std::fabs(a[i * n + k]) > best) { best = std::fabs(a[i * n + k]); piv = i; }
-    if (!(best > 0.0) || !std::isfinite(best)) return false;
-    if (piv != k)
-      for (int j = 0; j < n; ++j) { std::swap(a[k * n + j], a[piv * n + j]); std::swap(b[k * n + j], b[piv * n + j]); }
-    const double inv = 1.0 / a[k * n + k];
-    for (int i = k + 1; i < n; ++i) {
-      const double f = a[i * n + k] * inv;
-      if (f == 0.0) continue;
-      for (int j = k + 1; j < n; ++j) a[i * n + j] -= f * a[k * n + j];
-      for (int j = 0; j < n; ++j) b[i * n + j] -= f * b[k * n + j];
-    }
-  }
-  for (int i = n - 1; i >= 0; --i) {
-    const double inv = 1.0 / a[i * n + i];
-    for (int j = 0; j < n; ++j) {
-      double s = b[i * n + j];
-      for (int k = i + 1; k < n; ++k) s -= a[i * n + k] * b[k * n + j];
-      b[i * n + j] = s * inv;
-    }
-  }
-  return all_finite_m<n>(b);
-}
-
-// The fast path of _linalg.gen_eig_max (the one the reference takes for batches of more
-// than 16 problems): K = M^{-1} N, dominant eigenvector by five squarings of K / max|K|
-// (the column of largest norm) and two power steps (_top_by_squaring); accepted where
-// ||K v - mu v|| / |mu| < 1e-12, else false (the caller takes the exact path).
-template <int n> inline bool gen_eig_max_fast(const Mat<n>& nmat, const Mat<n>& mmat, Vec<n>& u) {
-  Mat<n> k = nmat;
-  if (!solve_mat<n>(mmat, k)) return false;
-  Mat<n> p = k;
-  for (int sq = 0; sq <= 5; ++sq) {
-    if (sq > 0) p = matmul<n>(p, p);
-    const double mx = max_abs<n>(p);
-    if (!(mx > 0.0) || !std::isfinite(mx)) return false;
-    const double inv = 1.0 / mx;
-    for (auto& v : p) v *= inv;
-  }
-  int col = 0;
-  double best = -1.0;
-  for (int j = 0; j < n; ++j) {
-    double s = 0.0;
-    for (int i = 0; i < n; ++i) s += p[i * n + j] * p[i * n + j];
-    if (s > best) { best = s; col = j; }  // (first of equal norms, as argmax)
-  }
-  Vec<n> v = column<n>(p, col);
-  if (!normalize<n>(v)) return false;
-  for (int step = 0; step < 2; ++step) {
-    Vec<n> kv = matvec<n>(k, v);
-    if (!normalize<n>(kv)) return false;
-    const double sg = dot<n>(kv, v);
-    if (!(sg != 0.0)) return false;  // (np.sign(0) = 0: the reference's v turns zero)
-    if (sg < 0) for (auto& x : kv) x = -x;
-    v = kv;
-  }
-  const Vec<n> kv = matvec<n>(k, v);
-  const double mu = dot<n>(v, kv);
-  double r2 = 0.0;
-  for (int i = 0; i < n; ++i) r2 += (kv[i] - mu * v[i]) * (kv[i] - mu * v[i]);
-  const double resid = std::sqrt(r2) / std::fabs(mu);
-  if (!(resid < 1e-12) || !all_finite<n>(v)) return false;
-  u = v;
-  return true;
-}
-
 // N u = mu M u for the largest |mu|: the fast path, else the exact path of gen_eig_max
 // (from M's decomposition `wm, vm` where the caller has it)
 template <int n>
@@ -190,8 +96,9 @@ template <class Model>
 inline Mat<Model::n> hyper_renormalization_matrix(const Problem<Model>& p, const double* wt,
                                                   const Vec<Model::n>& wm, const Mat<Model::n>& vm) {
   constexpr int n = Model::n, d = Model::d;
-  Mat<n> mm;
-  pinv_rank_from<n>(wm, vm, mm);
+  Mat<n> mm;  // M^-_{n-1}, non-finite entries zeroed (reweight.hyper_renormalization_matrix)
+  pinv_rank_from<n>(wm, vm, n - 1, mm);
+  for (auto& x : mm) if (!std::isfinite(x)) x = 0.0;
   p.ensure();
   double* c2 = p.ws->r.data();  // W^2 (xi, M^- xi)
   Mat<n> xe = zeros<n>();     // 2 S[sum w W xi e^T] (upper triangle)
