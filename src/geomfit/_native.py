@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ._validation import as_point_cov, as_points, as_weights
+from ._validation import as_point_cov, as_points, as_start, as_weights
 from .errors import InvalidParameterError, ShapeError
 from .result import ConicFit
 from .result import Ellipse as _Ellipse
@@ -177,15 +177,10 @@ def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, option
     if xhat is not None:
         xhpad = np.full((b * nmax, 2), np.nan)
         xhpad[mask.reshape(-1)] = xhat
-    res = object.__new__(NativeConicFit)
-    d = res.__dict__
-    _fields(d, rec, ints, pad.reshape(-1), (b,), nmax)
     cpad = None if cf is None else np.broadcast_to(as_point_cov(cov, (b, nmax), 2), (b, nmax, 2, 2)).reshape(-1, 2, 2)
-    d.update(method=method, model=model, _n_not_ok=n_not_ok, _hyper=hyperaccurate,
-             _raw=(rec, ints, pad.reshape(-1), xhpad, (b,), nmax, xpad, wpad.reshape(-1), cpad),
-             _core_args=(x, off, wf, cf, float(model.f0), n_threads))
-    d["_cov_fn"] = res._native_cov
-    return res
+    return _result(method, model, n_not_ok, hyperaccurate,
+                   (rec, ints, pad.reshape(-1), xhpad, (b,), nmax, xpad, wpad.reshape(-1), cpad),
+                   (x, off, wf, cf, float(model.f0), n_threads))
 
 
 def _options(options) -> tuple:
@@ -203,17 +198,7 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     x = _points(data)
     bshape = x.shape[:-2]
     npts = x.shape[-2]
-    u0a = None
-    if u0 is not None:
-        u0a = np.array(u0, dtype=float)
-        if u0a.shape[-1:] != (6,):
-            raise ShapeError(f"Expected u0 of shape (..., 6), got {u0a.shape}")
-        try:
-            bshape = np.broadcast_shapes(bshape, u0a.shape[:-1])
-        except ValueError:
-            raise ShapeError(
-                f"u0 batch shape {u0a.shape[:-1]} does not broadcast with the data's {bshape}"
-            ) from None
+    u0a, bshape = as_start(u0, 6, bshape)
     p = math.prod(bshape)
     if x.shape[:-2] != bshape:
         x = np.ascontiguousarray(np.broadcast_to(x, bshape + (npts, 2)))
@@ -234,15 +219,9 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat,
         hyperaccurate, n_threads,
     )
-    res = object.__new__(NativeConicFit)
-    _fields(res.__dict__, rec, ints, resid, bshape, npts)
-    res.__dict__.update(
-        method=method, model=model, _n_not_ok=n_not_ok, _hyper=hyperaccurate,
-        _raw=(rec, ints, resid, xhat, bshape, npts, x, wf, cf),
-        _core_args=(xf, off, wf, cf, f0, n_threads),
-    )
-    res.__dict__["_cov_fn"] = res._native_cov
-    return res
+    return _result(method, model, n_not_ok, hyperaccurate,
+                   (rec, ints, resid, xhat, bshape, npts, x, wf, cf),
+                   (xf, off, wf, cf, f0, n_threads))
 
 
 _DEFAULT_OPTS = (0, False, True, 0, 0)
@@ -381,21 +360,25 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
         xf, off, None, None, None, _METHOD_IDS[method], f0, tol, max_iter, 0, False, True, 0,
         0, want_xhat, False, nthr,
     )
+    return _result(method, model, n_not_ok, False,
+                   (rec, ints, resid, xhat, bshape, npts, points, None, None),
+                   (xf, off, None, None, f0, nthr))
+
+
+def _result(method, model, n_not_ok, hyper, raw, core_args) -> NativeConicFit:
+    """A NativeConicFit over the kernel's outputs ``raw`` = (rec, ints, resid, xhat, bshape,
+    npts, x, w, cov) (``core_args``: what the covariance call needs), its core fields as
+    views of the packed outputs (a few hundred nanoseconds each; 0-d for one problem)."""
     res = object.__new__(NativeConicFit)
     d = res.__dict__
+    rec, ints, resid, _, bshape, npts = raw[:6]
     d["method"] = method
     d["model"] = model
     d["_n_not_ok"] = n_not_ok
-    _fields(d, rec, ints, resid, bshape, npts)
-    d["_raw"] = (rec, ints, resid, xhat, bshape, npts, points, None, None)
-    d["_core_args"] = (xf, off, None, None, f0, nthr)
+    d["_hyper"] = hyper
+    d["_raw"] = raw
+    d["_core_args"] = core_args
     d["_cov_fn"] = res._native_cov
-    return res
-
-
-def _fields(d, rec, ints, resid, bshape, npts):
-    """The result's core fields as views of the packed kernel outputs (a few hundred
-    nanoseconds each; 0-d views for a single problem)."""
     if not bshape:
         d["u"] = rec[0, 0:6]
         d["status"] = ints[0, 0, ...]
@@ -410,6 +393,7 @@ def _fields(d, rec, ints, resid, bshape, npts):
         d["cost"] = rec[:, 15].reshape(bshape)
         d["sigma"] = rec[:, 16].reshape(bshape)
         d["residuals"] = resid.reshape(bshape + (npts,))
+    return res
 
 
 def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:

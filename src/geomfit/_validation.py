@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InvalidParameterError, ShapeError
 
-__all__ = ["as_points", "as_correspondences", "as_weights", "rescale_weights", "sigma_hat", "as_point_cov", "check_errors_mode", "check_tol"]
+__all__ = ["as_points", "as_start", "as_correspondences", "as_weights", "rescale_weights", "sigma_hat", "as_point_cov", "check_errors_mode", "check_tol"]
 
 ERRORS_MODES = ("raise", "warn", "nan")
 
@@ -40,6 +40,22 @@ def as_points(x, d: int, name: str = "points") -> np.ndarray:
     if arr.ndim < 2 or arr.shape[-1] != d:
         raise ShapeError(f"Expected {name} of shape (..., N, {d}), got {arr.shape}")
     return arr
+
+
+def as_start(u0, n: int, bshape: tuple) -> tuple[np.ndarray | None, tuple]:
+    """A start value ``u0`` (..., n) as a float array (a copy) and the batch shape that it
+    and the data's ``bshape`` broadcast to (``(None, bshape)`` without one)."""
+    if u0 is None:
+        return None, bshape
+    u0a = np.array(u0, dtype=float)
+    if u0a.shape[-1:] != (n,):
+        raise ShapeError(f"Expected u0 of shape (..., {n}), got {u0a.shape}")
+    try:
+        return u0a, np.broadcast_shapes(bshape, u0a.shape[:-1])
+    except ValueError:
+        raise ShapeError(
+            f"u0 batch shape {u0a.shape[:-1]} does not broadcast with the data's {bshape}"
+        ) from None
 
 
 def as_correspondences(x1, x2) -> np.ndarray:

@@ -14,6 +14,7 @@ from ._linalg import normalize, safe_eigh, safe_solve, sym
 from ._validation import (
     as_point_cov,
     as_points,
+    as_start,
     as_weights,
     check_errors_mode,
     check_tol,
@@ -231,19 +232,7 @@ def _fit_numpy(model, data, spec, weights, cov, tol, max_iter, u0, errors, norma
     npts = x.shape[-2]
     w = None if weights is None else as_weights(weights, x.shape[:-1])
     pcov = None if cov is None else as_point_cov(cov, x.shape[:-1], d)
-    u0a = None
-    if u0 is not None:
-        u0a = np.array(u0, dtype=float)
-        if u0a.shape[-1:] != (n,):
-            raise ShapeError(f"Expected u0 of shape (..., {n}), got {u0a.shape}")
-    bshape = x.shape[:-2]
-    if u0a is not None:
-        try:
-            bshape = np.broadcast_shapes(bshape, u0a.shape[:-1])
-        except ValueError:
-            raise ShapeError(
-                f"u0 batch shape {u0a.shape[:-1]} does not broadcast with the data's {bshape}"
-            ) from None
+    u0a, bshape = as_start(u0, n, x.shape[:-2])
     pts = math.prod(bshape)
     # as_points / as_weights returned fresh copies: reshape (a view where possible); a
     # broadcast batch (u0 with more problems than data) is materialized
@@ -636,14 +625,18 @@ def fit_conic(
             points, method, f0=f0, weights=weights, cov=cov, tol=tol, max_iter=max_iter,
             errors=errors, backend=backend, n_threads=n_threads, **options,
         )
-    if options:  # (fit's own keywords, passed through)
-        u0 = options.pop("u0", None)
-        norm = options.pop("normalize_data", None)
-        hyper = options.pop("hyperaccurate", False)
-    else:
-        u0, norm, hyper = None, None, False
+    u0, norm, hyper = _own_keywords(options)
     return _fit(_conic_model(f0), points, method, weights, cov, tol, max_iter, u0, errors,
                 norm, hyper, backend, n_threads, options)
+
+
+def _own_keywords(options: dict) -> tuple:
+    """``u0``, ``normalize_data`` and ``hyperaccurate`` of :func:`fit`, passed through the
+    ``**options`` of :func:`fit_conic` / :func:`fit_ellipse` (removed from ``options``)."""
+    if not options:
+        return None, None, False
+    return (options.pop("u0", None), options.pop("normalize_data", None),
+            options.pop("hyperaccurate", False))
 
 
 _MODELS: dict = {}
@@ -731,12 +724,7 @@ def fit_ellipse(
     model = _conic_model(f0)
     if type(points) is not np.ndarray:
         points, weights = _pad_if_ragged(points, weights, cov, 2)
-    if options:  # (fit's own keywords, passed through)
-        u0 = options.pop("u0", None)
-        norm = options.pop("normalize_data", None)
-        hyper = options.pop("hyperaccurate", False)
-    else:
-        u0, norm, hyper = None, None, False
+    u0, norm, hyper = _own_keywords(options)
     res = None
     if (not options and weights is None and cov is None
             and (backend == "auto" or backend == "native")

@@ -107,12 +107,6 @@ namespace geomfit {
 // pass of (D+1)(D+2)/2 multiply-adds per point replaces the per-point 6 x 6 products.
 template <int D> struct PowerIndex {
   static constexpr int count = (D + 1) * (D + 2) / 2;
-  int p[count], q[count];
-  constexpr PowerIndex() : p(), q() {
-    int k = 0;
-    for (int i = 0; i <= D; ++i)
-      for (int j = 0; j <= D - i; ++j) { p[k] = i; q[k] = j; ++k; }
-  }
   // flat index of (i, j): rows of decreasing length D + 1 - i
   static constexpr int at(int i, int j) { return i * (D + 1) - i * (i - 1) / 2 + j; }
 };

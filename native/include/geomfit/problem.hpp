@@ -15,7 +15,7 @@
 namespace geomfit {
 
 struct Workspace {
-  std::vector<double> x, w, xi, t, r, q, s, tmp, tmp2;
+  std::vector<double> x, w, xi, t, r, q, s, tmp;
   std::vector<double> c;   // point covariances (N * d * d) of the problem being fitted
   std::vector<double> xh;  // corrected points x_hat (N * d) written by methods that have them (ml)
   template <class Model> void reserve(int npts) {
@@ -26,7 +26,6 @@ struct Workspace {
     if (t.size() < N * Model::d * Model::n) t.resize(N * Model::d * Model::n);
     for (auto* v : {&r, &q, &s}) if (v->size() < N) v->resize(N);
     if (tmp.size() < N * Model::n) tmp.resize(N * Model::n);
-    if (tmp2.size() < N * Model::n) tmp2.resize(N * Model::n);
     if (c.size() < N * Model::d * Model::d) c.resize(N * Model::d * Model::d);
     if (xh.size() < N * Model::d) xh.resize(N * Model::d);
   }
