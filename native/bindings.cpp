@@ -55,8 +55,9 @@ struct Sizes { std::int64_t T, P; };
 static Sizes check_inputs(const CArr& x, const IArr& offsets, const std::optional<CArr>& w,
                           const std::optional<CArr>& cov, const std::optional<CArr>& u0,
                           std::size_t d, std::size_t n, int method, int n_methods, double f0) {
-  const std::string ds = std::to_string(d), ns = std::to_string(n);
-  if (x.ndim() != 2 || x.shape(1) != d) throw std::invalid_argument("x must be (T, " + ds + ")");
+  const auto ds = [d] { return std::to_string(d); };  // (strings made for errors only)
+  const auto ns = [n] { return std::to_string(n); };
+  if (x.ndim() != 2 || x.shape(1) != d) throw std::invalid_argument("x must be (T, " + ds() + ")");
   const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
   check_offsets(offsets, T);
   const std::int64_t P = static_cast<std::int64_t>(offsets.shape(0)) - 1;
@@ -64,9 +65,9 @@ static Sizes check_inputs(const CArr& x, const IArr& offsets, const std::optiona
     throw std::invalid_argument("w must be (T,)");
   if (cov && (cov->ndim() != 3 || static_cast<std::int64_t>(cov->shape(0)) != T ||
               cov->shape(1) != d || cov->shape(2) != d))
-    throw std::invalid_argument("cov must be (T, " + ds + ", " + ds + ")");
+    throw std::invalid_argument("cov must be (T, " + ds() + ", " + ds() + ")");
   if (u0 && (u0->ndim() != 2 || static_cast<std::int64_t>(u0->shape(0)) != P || u0->shape(1) != n))
-    throw std::invalid_argument("u0 must be (P, " + ns + ")");
+    throw std::invalid_argument("u0 must be (P, " + ns() + ")");
   if (method < 0 || method >= n_methods) throw std::invalid_argument("unknown method id");
   if (!(f0 > 0) || !std::isfinite(f0)) throw std::invalid_argument("f0 must be positive");
   return {T, P};
@@ -100,20 +101,23 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
 }
 
 // fit_conic for the façade's fast lane (no weights, covariances, start values or method
-// options) into output arrays the caller made (rec (P, kRec), ints (P, kInts), resid (T)):
-// fewer arguments to convert and no arrays to export; returns the number of problems not OK
-using OutD = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
-using OutI = nb::ndarray<std::int64_t, nb::c_contig, nb::device::cpu>;
+// options) into one output array the caller made: out = rec (P, kRec), then ints
+// (P, kInts) stored as int64, then resid (T) (fewer arguments to convert, no arrays to
+// export); returns the number of problems not OK
+using OutD = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, double tol,
-                                   int max_iter, int n_threads, OutD rec, OutI ints, OutD resid) {
+                                   int max_iter, int n_threads, OutD out) {
   const auto [T, P] = check_inputs(x, offsets, std::nullopt, std::nullopt, std::nullopt, 2, 6,
                                    method, M_COUNT, f0);
   const std::size_t p = static_cast<std::size_t>(P);
-  if (rec.size() != kRec * p || ints.size() != kInts * p ||
-      resid.size() != static_cast<std::size_t>(T))
-    throw std::invalid_argument("rec, ints and resid must be (P, kRec), (P, kInts) and (T,)");
+  if (out.size() != (kRec + kInts) * p + static_cast<std::size_t>(T))
+    throw std::invalid_argument("out must hold (kRec + kInts) P + T numbers");
+  double* rec = out.data();
+  // (8-byte slots of a buffer only ever written and read as int64 here and in Python)
+  std::int64_t* ints = reinterpret_cast<std::int64_t*>(rec + kRec * p);
+  double* resid = rec + (kRec + kInts) * p;
   geomfit_entry::FitArgs a{x.data(), offsets.data(), nullptr, nullptr, nullptr, f0,
-                           rec.data(), ints.data(), resid.data(), nullptr, method, tol, max_iter,
+                           rec, ints, resid, nullptr, method, tol, max_iter,
                            0, false, true, 0, 0, false, P, 1};
   {
     nb::gil_scoped_release release;
@@ -121,7 +125,7 @@ static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, 
     g_kernels.fit(a);
   }
   std::int64_t n_not_ok = 0;
-  for (std::size_t i = 0; i < p; ++i) n_not_ok += ints.data()[kInts * i + I_STATUS] != OK;
+  for (std::size_t i = 0; i < p; ++i) n_not_ok += ints[kInts * i + I_STATUS] != OK;
   return n_not_ok;
 }
 
@@ -184,9 +188,9 @@ NB_MODULE(_core, m) {
         nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),
         nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
         nb::arg("hyperaccurate"), nb::arg("n_threads"));
-  m.def("fit_conic_into", &fit_conic_into, nb::arg("x"), nb::arg("offsets"),
-        nb::arg("method"), nb::arg("f0"), nb::arg("tol"), nb::arg("max_iter"),
-        nb::arg("n_threads"), nb::arg("rec"), nb::arg("ints"), nb::arg("resid"));
+  // (positional only: keyword matching costs a quarter of a microsecond a call)
+  m.def("fit_conic_into", &fit_conic_into,
+        "fit_conic_into(x, offsets, method, f0, tol, max_iter, n_threads, out)");
   m.def("conic_cov", &conic_cov, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
         nb::arg("cov").none(), nb::arg("rec"), nb::arg("ints"), nb::arg("f0"),
         nb::arg("n_threads"));

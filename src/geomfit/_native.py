@@ -233,7 +233,7 @@ _DEFAULT_OPTS = (0, False, True, 0, 0)
 def ellipse_check(res):
     """For :func:`geomfit.fit_ellipse`: where ``res`` is a native result in which every
     usable fit is a real ellipse, the ``ellipse_fallback`` mask (all False); else None."""
-    raw = res.__dict__.get("_raw")
+    raw = _raw_of(res.__dict__)
     if raw is None:
         return None
     rec, ints, bshape = raw[0], raw[1], raw[4]
@@ -264,7 +264,7 @@ class NativeConicFit(ConicFit):
         d = self.__dict__
         e = d.get("_ellipse")
         if e is None:
-            if "_raw" not in d:  # (made by dataclasses.replace: fields given)
+            if _raw_of(d) is None:  # (made by dataclasses.replace: fields given)
                 e = ConicFit.ellipse.func(self)
             else:
                 e = self._native_ellipse()
@@ -283,9 +283,11 @@ class NativeConicFit(ConicFit):
         return val
 
     def __getattr__(self, name):
-        raw = self.__dict__.get("_raw")
+        raw = _raw_of(self.__dict__)
         if raw is None:
             raise AttributeError(name)
+        if name == "_raw":
+            return raw
         rec, ints, resid, xhat, bshape, npts, x, wf, cf = raw
         if name in _CORE_FIELDS:
             self._core_fields()
@@ -332,7 +334,7 @@ class NativeConicFit(ConicFit):
         for one problem), all made at the first access of any (a single fit returns
         without making them)."""
         d = self.__dict__
-        rec, ints, resid, _, bshape, npts = d["_raw"][:6]
+        rec, ints, resid, _, bshape, npts = self._raw[:6]
         if not bshape:
             d["u"] = rec[0, 0:6]
             d["status"] = ints[0, 0, ...]
@@ -348,6 +350,11 @@ class NativeConicFit(ConicFit):
             d["sigma"] = rec[:, 16].reshape(bshape)
             d["residuals"] = resid.reshape(bshape + (npts,))
 
+    def _cov_fn(self):
+        # (the ConicFit field, as a method: covariances on first use, nothing made per fit;
+        # a value given to dataclasses.replace or set by __setstate__ shadows it)
+        return self._native_cov()
+
     def _native_cov(self):
         xf, off, wf, cf, f0, n_threads = self._core_args
         rec, ints = self._raw[0], self._raw[1]
@@ -359,7 +366,7 @@ class NativeConicFit(ConicFit):
             getattr(self, f)
         state = dict(self.__dict__)
         nc = self.normalized_cov
-        for key in ("_raw", "_core_args"):
+        for key in ("_raw", "_packed", "_core_args"):
             state.pop(key, None)
         state["_cov_fn"] = None
         state["normalized_cov"] = nc
@@ -376,6 +383,7 @@ _I64 = np.int64
 #: REC_COLUMNS when it is loaded)
 _REC = 36
 _empty = np.empty
+_new = object.__new__
 _CORE_FIELDS = frozenset(("u", "status", "n_iter", "cost", "sigma", "residuals"))
 
 
@@ -397,14 +405,16 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
             or type(errors) is not str or errors not in _QUICK_ERRORS or type(tol) is not float
             or not (0.0 < tol < math.inf) or type(max_iter) is not int or max_iter < 1):
         return None
-    nthr = _quick_threads(n_threads)
+    nthr = 0 if n_threads is None else _quick_threads(n_threads)
     if nthr < 0:
         return None
     if points.ndim == 2:  # one problem (the common case: no reshape, cached offsets)
         bshape = ()
         npts = points.shape[0]
         xf = points
-        off = _offsets(1, npts)
+        off = _OFFSETS.get((1, npts))
+        if off is None:
+            off = _offsets(1, npts)
     else:
         bshape = points.shape[:-2]
         npts = points.shape[-2]
@@ -418,11 +428,13 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
             xf, off, None, None, None, _METHOD_IDS[method], f0, tol, max_iter, 0, False, True,
             0, 0, True, False, nthr,
         )
-    else:  # (outputs made here: cheaper than exported from the extension)
+    else:  # (the outputs in one array made here, cheaper than exported from the extension:
+        # rec (P, _REC), then ints (P, 3) as int64, then the residuals (T); views on first use)
         p = len(off) - 1
-        rec, ints, resid, xhat = _empty((p, _REC)), _empty((p, 3), _I64), _empty(len(xf)), None
-        n_not_ok = c.fit_conic_into(xf, off, _METHOD_IDS[method], f0, tol, max_iter, nthr,
-                                    rec, ints, resid)
+        buf = _empty((_REC + 3) * p + len(xf))
+        n_not_ok = c.fit_conic_into(xf, off, _METHOD_IDS[method], f0, tol, max_iter, nthr, buf)
+        return _result(method, model, n_not_ok, False, None, (xf, off, None, None, f0, nthr),
+                       (buf, p, bshape, npts, points))
     return _result(method, model, n_not_ok, False,
                    (rec, ints, resid, xhat, bshape, npts, points, None, None),
                    (xf, off, None, None, f0, nthr))
@@ -440,21 +452,41 @@ def _count_points(x, wf, bshape, npts) -> np.ndarray:
     return np.sum(np.broadcast_to(fin, bshape + (npts,)), axis=-1, dtype=np.int64)
 
 
-def _result(method, model, n_not_ok, hyper, raw, core_args) -> NativeConicFit:
+def _result(method, model, n_not_ok, hyper, raw, core_args, packed=None) -> NativeConicFit:
     """A NativeConicFit over the kernel's outputs ``raw`` = (rec, ints, resid, xhat, bshape,
-    npts, x, w, cov) (``core_args``: what the covariance call needs); its core fields are
-    views of the packed outputs made on first access (:meth:`NativeConicFit._core_fields`)."""
-    res = object.__new__(NativeConicFit)
+    npts, x, w, cov), or ``packed`` = (buf, P, bshape, npts, x): the same outputs in one
+    array (:func:`_unpack`); ``core_args``: what the covariance call needs.  Its core
+    fields are views of the outputs made on first access (:meth:`NativeConicFit._core_fields`)."""
+    res = _new(NativeConicFit)
     d = res.__dict__
     d["method"] = method
     d["model"] = model
     d["_n_not_ok"] = n_not_ok
-    d["_hyper"] = hyper
-    d["_raw"] = raw
+    if hyper:
+        d["_hyper"] = True
+    if packed is None:
+        d["_raw"] = raw
+    else:
+        d["_packed"] = packed
     d["_core_args"] = core_args
-    d["_cov_fn"] = res._native_cov
     return res
-    return res
+
+
+def _raw_of(d: dict):
+    """The kernel's outputs of a native result's ``__dict__`` ``d`` as ``raw`` (see
+    :func:`_result`), made from the packed array on first use; None for a result made by
+    ``dataclasses.replace`` (fields given)."""
+    raw = d.get("_raw")
+    if raw is None:
+        packed = d.get("_packed")
+        if packed is None:
+            return None
+        buf, p, bshape, npts, x = packed
+        r = _REC * p
+        raw = (buf[:r].reshape(p, _REC), buf[r:r + 3 * p].view(_I64).reshape(p, 3),
+               buf[r + 3 * p:], None, bshape, npts, x, None, None)
+        d["_raw"] = raw
+    return raw
 
 
 def _reprojection(x, xh, wf, cf, bshape, npts) -> np.ndarray:

@@ -653,7 +653,8 @@ def fit_conic(
     if (not options and not ellipse and weights is None and cov is None
             and (backend == "auto" or backend == "native")
             and type(points) is np.ndarray and type(f0) is float):
-        res = _native.quick_conic(points, method, _conic_model(f0), tol, max_iter, errors, n_threads)
+        res = _native.quick_conic(points, method, _MODELS.get(f0) or _conic_model(f0), tol,
+                                  max_iter, errors, n_threads)
         if res is not None:
             if res._n_not_ok:
                 _handle_errors(res, errors)

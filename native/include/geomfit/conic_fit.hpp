@@ -73,8 +73,6 @@ inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const 
   if (o.xhat) for (std::int64_t a = a0; a < a1; ++a) { o.xhat[2 * a] = kNaN; o.xhat[2 * a + 1] = kNaN; }
 }
 
-// similarity normalization: weighted centroid and RMS radius (computed on d / max|d| so
-// that squaring neither overflows nor underflows); models/conic.py similarity_normalize
 // similarity normalization: weighted centroid and RMS radius (models/conic.py
 // similarity_normalize); `sw, sx, sy`: the sums of w, w x, w y (the centroid is the same
 // with weights rescaled by a power of two).  The squares are summed directly when the
@@ -90,8 +88,7 @@ inline void conic_normalization(const double* x, const double* w, int N, double 
     V4 dm = v4(0.0), rr = v4(0.0);
     for (; a0 + 4 <= N; a0 += 4) {
       const V4 dx = load_x4(x, a0) - cx, dy = load_y4(x, a0) - cy;
-      for (int k = 0; k < 4; ++k)
-        dm[k] = std::max(dm[k], std::max(std::fabs(dx[k]), std::fabs(dy[k])));
+      dm = vmax(dm, vmax(vabs(dx), vabs(dy)));
       rr += dx * dx + dy * dy;
     }
     dmax = std::max(std::max(dm[0], dm[1]), std::max(dm[2], dm[3]));
@@ -138,19 +135,28 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   int used = 0;
   bool nonfin = false;
   double wmax = 0.0, sw = 0.0, sx = 0.0, sy = 0.0;
-  if (!w && !cov) {  // (the common case, the same sums: every point used, weight 1)
-    for (int a = 0; a < N; ++a) {
-      const double xa = x[2 * a], ya = x[2 * a + 1];
-      nonfin |= !(std::isfinite(xa) && std::isfinite(ya));
-      ww[a] = 1.0;
-      xw[2 * a] = xa;
-      xw[2 * a + 1] = ya;
-      sw += 1.0; sx += xa; sy += ya;
+  const bool unit = !w && !cov;
+  if (unit) {  // (the common case: every point used, weight 1; the points are read in
+    // place until they are normalized; x - x is 0 for a finite x and NaN otherwise)
+    V4 s4x = v4(0.0), s4y = v4(0.0), nf = v4(0.0);
+    int a = 0;
+    for (; a + 4 <= N; a += 4) {
+      const V4 X = load_x4(x, a), Y = load_y4(x, a);
+      s4x += X; s4y += Y; nf += (X - X) + (Y - Y);
     }
+    sx = lane_sum(s4x); sy = lane_sum(s4y);
+    double f = lane_sum(nf);
+    for (; a < N; ++a) {
+      const double xa = x[2 * a], ya = x[2 * a + 1];
+      sx += xa; sy += ya; f += (xa - xa) + (ya - ya);
+    }
+    nonfin = !(f == 0.0);
+    std::fill(ww, ww + N, 1.0);
+    sw = N;
     used = N;
     wmax = N > 0 ? 1.0 : 0.0;
   }
-  for (int a = 0; a < N && (w || cov); ++a) {
+  for (int a = 0; a < N && !unit; ++a) {
     const double xa = x[2 * a], ya = x[2 * a + 1];
     const bool fin = std::isfinite(xa) && std::isfinite(ya);
     double wa = w ? w[a] : 1.0;
@@ -195,10 +201,11 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   }
   // --- normalization: x' = (x - c) / rms, f0 = 1
   double cx, cy, rms;
-  conic_normalization(xw, ww, N, sw, sx, sy, cx, cy, rms, !w && !cov);
+  const double* xs = unit ? x : xw;  // (the points so far)
+  conic_normalization(xs, ww, N, sw, sx, sy, cx, cy, rms, unit);
   const double r_eff = rms > 0 ? rms : in.f0;
   const double ir = 1.0 / r_eff;
-  for (int a = 0; a < N; ++a) { xw[2 * a] = (xw[2 * a] - cx) * ir; xw[2 * a + 1] = (xw[2 * a + 1] - cy) * ir; }
+  for (int a = 0; a < N; ++a) { xw[2 * a] = (xs[2 * a] - cx) * ir; xw[2 * a + 1] = (xs[2 * a + 1] - cy) * ir; }
   rec[R_NORM] = cx; rec[R_NORM + 1] = cy; rec[R_NORM + 2] = r_eff;
   Problem<Conic> p;
   p.model.f0 = 1.0;
@@ -317,8 +324,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
       o.resid[a0 + a] = std::isnan(ra) ? kInf : ra;  // (see below)
     }
     if (rep)
-      for (int a = 0, seen = 0; a < N; ++a, ++seen)
-        if (seen % stride == 0) check(a, o.resid[a0 + a]);
+      for (int a = 0; a < N; a += stride) check(a, o.resid[a0 + a]);
   } else {
     int seen = 0;
     for (int a = 0; a < N; ++a) {

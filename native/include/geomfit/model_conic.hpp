@@ -263,7 +263,11 @@ struct ConicPowerSums {
     double s[6];
     for (int k = 0; k < 6; ++k) {
       double mk[36];
-      for (int t = 0; t < 36; ++t) mk[t] = T.cc[t] * acc[T.idx[k][t]];
+      for (int i = 0; i < 6; ++i)  // (symmetric)
+        for (int j = i; j < 6; ++j) {
+          const int t = i * 6 + j;
+          mk[t] = mk[j * 6 + i] = T.cc[t] * acc[T.idx[k][t]];
+        }
       double trb = 0.0;  // tr[m B_k]
       for (int e = 0; e < T.nb[k]; ++e) trb += m[T.b[k][e].j * 6 + T.b[k][e].i] * T.b[k][e].v;
       double trm = 0.0;  // tr[m M_k]

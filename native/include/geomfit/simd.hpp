@@ -15,6 +15,9 @@ typedef long long M4 __attribute__((vector_size(32)));  // lane masks: all ones 
 inline V4 v4(double a) { return V4{a, a, a, a}; }
 inline V4 select(M4 m, V4 a, V4 b) { return m ? a : b; }
 inline V4 vsqrt(V4 a) { return V4{std::sqrt(a[0]), std::sqrt(a[1]), std::sqrt(a[2]), std::sqrt(a[3])}; }
+// |a| and max(a, b) lane by lane (for numbers; b where either is NaN)
+inline V4 vabs(V4 a) { return a < 0.0 ? -a : a; }
+inline V4 vmax(V4 a, V4 b) { return a > b ? a : b; }
 #else
 struct M4 { bool v[4]; };
 struct V4 {
@@ -41,6 +44,8 @@ GEOMFIT_V4_CMP(==)
 inline V4 v4(double a) { return V4{{a, a, a, a}}; }
 inline V4 select(M4 m, V4 a, V4 b) { for (int k = 0; k < 4; ++k) a.v[k] = m.v[k] ? a.v[k] : b.v[k]; return a; }
 inline V4 vsqrt(V4 a) { for (int k = 0; k < 4; ++k) a.v[k] = std::sqrt(a.v[k]); return a; }
+inline V4 vabs(V4 a) { for (int k = 0; k < 4; ++k) a.v[k] = a.v[k] < 0.0 ? -a.v[k] : a.v[k]; return a; }
+inline V4 vmax(V4 a, V4 b) { for (int k = 0; k < 4; ++k) a.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return a; }
 #endif
 
 // a constant as a double or in every lane
