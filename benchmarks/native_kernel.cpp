@@ -33,7 +33,7 @@ int main(int argc, char** argv) {
   std::vector<double> rec(kRec), resid(N);
   std::vector<std::int64_t> ints(kInts);
   const ConicInput in{x.data(), off, nullptr, nullptr, nullptr, 600.0};
-  const ConicOutput out{rec.data(), ints.data(), resid.data(), nullptr};
+  const ConicOutput out{rec.data(), ints.data(), resid.data(), nullptr, kRec};
   Workspace ws;
   const Options opt;
   const int only = argc > 1 ? std::atoi(argv[1]) : -1;

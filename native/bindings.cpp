@@ -76,16 +76,18 @@ static Sizes check_inputs(const CArr& x, const IArr& offsets, const std::optiona
 static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,
                            std::optional<CArr> u0, int method, double f0, double tol, int max_iter,
                            int init, bool stabilized, bool safeguard, int inner, int starts,
-                           bool want_xhat, bool hyperaccurate, int n_threads) {
+                           bool want_xhat, bool hyperaccurate, bool want_resid, int n_threads) {
   const auto [T, P] = check_inputs(x, offsets, w, cov, u0, 2, 6, method, M_COUNT, f0);
   const std::size_t p = static_cast<std::size_t>(P), t = static_cast<std::size_t>(T);
-  Owned<double> rec(kRec * p), resid(t);
+  const std::size_t stride = hyperaccurate ? kRecHyper : kRec;
+  Owned<double> rec(stride * p), resid(want_resid ? t : 0);
   std::optional<Owned<double>> xhat;
   if (want_xhat) xhat.emplace(2 * t);
   Owned<std::int64_t> ints(kInts * p);
   geomfit_entry::FitArgs a{x.data(), offsets.data(), w ? w->data() : nullptr,
                            cov ? cov->data() : nullptr, u0 ? u0->data() : nullptr, f0,
-                           rec.data, ints.data, resid.data, want_xhat ? xhat->data : nullptr,
+                           rec.data, ints.data, want_resid ? resid.data : nullptr,
+                           want_xhat ? xhat->data : nullptr,
                            method, tol, max_iter, init, stabilized, safeguard, inner, starts,
                            hyperaccurate, P, 1};
   {
@@ -95,27 +97,30 @@ static nb::tuple fit_conic(CArr x, IArr offsets, std::optional<CArr> w, std::opt
   }
   std::int64_t n_not_ok = 0;
   for (std::size_t i = 0; i < p; ++i) n_not_ok += ints.data[kInts * i + I_STATUS] != OK;
-  return nb::make_tuple(to_numpy(rec, {p, static_cast<std::size_t>(kRec)}),
-                        to_numpy(ints, {p, static_cast<std::size_t>(kInts)}), to_numpy(resid, {t}),
+  return nb::make_tuple(to_numpy(rec, {p, stride}),
+                        to_numpy(ints, {p, static_cast<std::size_t>(kInts)}),
+                        want_resid ? nb::cast(to_numpy(resid, {t})) : nb::none(),
                         want_xhat ? nb::cast(to_numpy(*xhat, {t, 2})) : nb::none(), n_not_ok);
 }
 
 // fit_conic for the façade's fast lane (no weights, covariances, start values or method
 // options) into one output array the caller made: out = rec (P, kRec), then ints
-// (P, kInts) stored as int64, then resid (T) (fewer arguments to convert, no arrays to
-// export); returns the number of problems not OK
+// (P, kInts) stored as int64, then resid (T) where out has room for them (else they are
+// not kept: conic_residuals) (fewer arguments to convert, no arrays to export); returns
+// the number of problems not OK
 using OutD = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, double tol,
                                    int max_iter, int n_threads, OutD out) {
   const auto [T, P] = check_inputs(x, offsets, std::nullopt, std::nullopt, std::nullopt, 2, 6,
                                    method, M_COUNT, f0);
   const std::size_t p = static_cast<std::size_t>(P);
-  if (out.size() != (kRec + kInts) * p + static_cast<std::size_t>(T))
-    throw std::invalid_argument("out must hold (kRec + kInts) P + T numbers");
+  const bool keep = out.size() == (kRec + kInts) * p + static_cast<std::size_t>(T);
+  if (!keep && out.size() != (kRec + kInts) * p)
+    throw std::invalid_argument("out must hold (kRec + kInts) P (+ T) numbers");
   double* rec = out.data();
   // (8-byte slots of a buffer only ever written and read as int64 here and in Python)
   std::int64_t* ints = reinterpret_cast<std::int64_t*>(rec + kRec * p);
-  double* resid = rec + (kRec + kInts) * p;
+  double* resid = keep ? rec + (kRec + kInts) * p : nullptr;
   geomfit_entry::FitArgs a{x.data(), offsets.data(), nullptr, nullptr, nullptr, f0,
                            rec, ints, resid, nullptr, method, tol, max_iter,
                            0, false, true, 0, 0, false, P, 1};
@@ -129,26 +134,32 @@ static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, 
   return n_not_ok;
 }
 
-static nb::ndarray<nb::numpy, double> conic_cov(
+// conic_cov and conic_residuals: the covariances (P, 6, 6) or the residuals (T,) of the
+// problems of fit_conic's outputs rec (P, kRec or kRecHyper) and ints (P, kInts)
+static nb::ndarray<nb::numpy, double> conic_after(
     CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov, CArr rec,
-    nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> ints, double f0, int n_threads) {
+    nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> ints, double f0, int n_threads,
+    bool residuals) {
   if (x.ndim() != 2 || x.shape(1) != 2) throw std::invalid_argument("x must be (T, 2)");
   const std::int64_t T = static_cast<std::int64_t>(x.shape(0));
   check_offsets(offsets, T);
   const std::int64_t P = static_cast<std::int64_t>(offsets.shape(0)) - 1;
-  const std::size_t p = static_cast<std::size_t>(P);
-  if (rec.size() != kRec * p || ints.size() != kInts * p)
+  const std::size_t p = static_cast<std::size_t>(P), t = static_cast<std::size_t>(T);
+  const int stride = rec.size() == kRecHyper * p && p > 0 ? kRecHyper : kRec;
+  if (rec.size() != static_cast<std::size_t>(stride) * p || ints.size() != kInts * p)
     throw std::invalid_argument("rec and ints must be fit_conic's outputs for these problems");
   if (w && static_cast<std::int64_t>(w->size()) != T) throw std::invalid_argument("w must be (T,)");
   if (cov && static_cast<std::int64_t>(cov->size()) != 4 * T) throw std::invalid_argument("cov must be (T, 2, 2)");
-  Owned<double> out(36 * p);
+  Owned<double> out(residuals ? t : 36 * p);
   geomfit_entry::CovArgs a{x.data(), offsets.data(), w ? w->data() : nullptr,
-                           cov ? cov->data() : nullptr, f0, rec.data(), ints.data(), out.data, P, 1};
+                           cov ? cov->data() : nullptr, f0, rec.data(), stride, ints.data(),
+                           out.data, P, 1};
   {
     nb::gil_scoped_release release;
     a.n_threads = resolve_threads(n_threads, P, T);
-    g_kernels.cov(a);
+    (residuals ? g_kernels.resid : g_kernels.cov)(a);
   }
+  if (residuals) return to_numpy(out, {t});
   return to_numpy(out, {p, 6, 6});
 }
 
@@ -187,13 +198,22 @@ NB_MODULE(_core, m) {
         nb::arg("cov").none(), nb::arg("u0").none(), nb::arg("method"), nb::arg("f0"),
         nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),
         nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
-        nb::arg("hyperaccurate"), nb::arg("n_threads"));
+        nb::arg("hyperaccurate"), nb::arg("want_resid"), nb::arg("n_threads"));
   // (positional only: keyword matching costs a quarter of a microsecond a call)
   m.def("fit_conic_into", &fit_conic_into,
         "fit_conic_into(x, offsets, method, f0, tol, max_iter, n_threads, out)");
-  m.def("conic_cov", &conic_cov, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
-        nb::arg("cov").none(), nb::arg("rec"), nb::arg("ints"), nb::arg("f0"),
-        nb::arg("n_threads"));
+  m.def("conic_cov", [](CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,
+                        CArr rec, nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> ints,
+                        double f0, int n_threads) {
+          return conic_after(x, offsets, w, cov, rec, ints, f0, n_threads, false);
+        }, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(), nb::arg("cov").none(),
+        nb::arg("rec"), nb::arg("ints"), nb::arg("f0"), nb::arg("n_threads"));
+  m.def("conic_residuals", [](CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,
+                              CArr rec, nb::ndarray<const std::int64_t, nb::c_contig, nb::device::cpu> ints,
+                              double f0, int n_threads) {
+          return conic_after(x, offsets, w, cov, rec, ints, f0, n_threads, true);
+        }, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(), nb::arg("cov").none(),
+        nb::arg("rec"), nb::arg("ints"), nb::arg("f0"), nb::arg("n_threads"));
   m.def("fit_fundamental", &fit_fundamental, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
         nb::arg("cov").none(), nb::arg("u0").none(), nb::arg("method"), nb::arg("f0"),
         nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),

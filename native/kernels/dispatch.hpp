@@ -14,6 +14,7 @@
 namespace geomfit {
 void fit_conic_batch(const geomfit_entry::FitArgs&);
 void conic_cov_batch(const geomfit_entry::CovArgs&);
+void conic_residuals_batch(const geomfit_entry::CovArgs&);
 void fit_fundamental_batch(const geomfit_entry::FundArgs&);
 }  // namespace geomfit
 
@@ -21,6 +22,7 @@ void fit_fundamental_batch(const geomfit_entry::FundArgs&);
 namespace geomfit_avx2 {
 void fit_conic_batch(const geomfit_entry::FitArgs&);
 void conic_cov_batch(const geomfit_entry::CovArgs&);
+void conic_residuals_batch(const geomfit_entry::CovArgs&);
 void fit_fundamental_batch(const geomfit_entry::FundArgs&);
 }  // namespace geomfit_avx2
 #endif
@@ -30,6 +32,7 @@ namespace geomfit_entry {
 struct Kernels {
   FitFn fit;
   CovFn cov;
+  CovFn resid;
   FundFn fund;
   const char* isa;
 };
@@ -48,12 +51,12 @@ inline Kernels select_kernels(const std::string& want) {
 #if defined(GEOMFIT_HAVE_AVX2)
   if (want != "base" && cpu_has_avx2())
     return {&geomfit_avx2::fit_conic_batch, &geomfit_avx2::conic_cov_batch,
-            &geomfit_avx2::fit_fundamental_batch, "avx2"};
+            &geomfit_avx2::conic_residuals_batch, &geomfit_avx2::fit_fundamental_batch, "avx2"};
 #else
   (void)want;
 #endif
-  return {&geomfit::fit_conic_batch, &geomfit::conic_cov_batch, &geomfit::fit_fundamental_batch,
-          "base"};
+  return {&geomfit::fit_conic_batch, &geomfit::conic_cov_batch, &geomfit::conic_residuals_batch,
+          &geomfit::fit_fundamental_batch, "base"};
 }
 
 inline std::string isa_from_env() {

@@ -17,9 +17,9 @@ struct FitArgs {
   const double* cov;            // T * 4 or nullptr
   const double* u0;             // P * 6 or nullptr
   double f0;
-  double* rec;                  // P * kRec
+  double* rec;                  // P * kRec (P * kRecHyper with hyperaccurate)
   std::int64_t* ints;           // P * kInts
-  double* resid;                // T
+  double* resid;                // T, or nullptr (conic_residuals later)
   double* xhat;                 // T * 2 or nullptr
   int method;
   double tol;
@@ -40,9 +40,10 @@ struct CovArgs {
   const double* w;
   const double* cov;
   double f0;
-  const double* rec;
+  const double* rec;            // fit_conic's outputs (P * rec_stride)
+  int rec_stride;
   const std::int64_t* ints;
-  double* out;                  // P * 36
+  double* out;                  // P * 36 (covariances) or T (residuals)
   std::int64_t n_problems;
   int n_threads;
 };

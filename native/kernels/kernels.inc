@@ -10,7 +10,7 @@ namespace geomfit {
 
 void fit_conic_batch(const geomfit_entry::FitArgs& a) {
   const ConicInput in{a.x, a.offsets, a.w, a.cov, a.u0, a.f0};
-  const ConicOutput out{a.rec, a.ints, a.resid, a.xhat};
+  const ConicOutput out{a.rec, a.ints, a.resid, a.xhat, a.hyperaccurate ? kRecHyper : kRec};
   Options opt;
   opt.tol = a.tol;
   opt.max_iter = a.max_iter;
@@ -29,7 +29,14 @@ void fit_conic_batch(const geomfit_entry::FitArgs& a) {
 void conic_cov_batch(const geomfit_entry::CovArgs& a) {
   const ConicInput in{a.x, a.offsets, a.w, a.cov, nullptr, a.f0};
   parallel_for(a.n_problems, a.n_threads, [&](std::int64_t i, Workspace& ws) {
-    conic_cov_one(i, in, a.rec, a.ints, a.out, ws);
+    conic_cov_one(i, in, a.rec, a.rec_stride, a.ints, a.out, ws);
+  });
+}
+
+void conic_residuals_batch(const geomfit_entry::CovArgs& a) {
+  const ConicInput in{a.x, a.offsets, a.w, a.cov, nullptr, a.f0};
+  parallel_for(a.n_problems, a.n_threads, [&](std::int64_t i, Workspace& ws) {
+    conic_residuals_one(i, in, a.rec, a.rec_stride, a.ints, a.out, ws);
   });
 }
 

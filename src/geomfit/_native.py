@@ -166,7 +166,7 @@ def fit_conic_ragged(model, sets, method, *, weights, cov, tol, max_iter, option
     want_xhat = method == "ml"
     rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
         x, off, wf, cf, None, _METHOD_IDS[method], float(model.f0), tol, max_iter, *opts,
-        want_xhat, hyperaccurate, n_threads,
+        want_xhat, hyperaccurate, True, n_threads,
     )
     b, nmax = len(arrs), int(lengths.max())
     pad = np.full((b, nmax), np.nan)
@@ -220,7 +220,7 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
     opts = _options(options)
     rec, ints, resid, xhat, n_not_ok = c.fit_conic(
         xf, off, wf, cf, u0f, _METHOD_IDS[method], f0, tol, max_iter, *opts, want_xhat,
-        hyperaccurate, n_threads,
+        hyperaccurate, len(xf) <= EAGER_RESIDUAL_POINTS, n_threads,
     )
     return _result(method, model, n_not_ok, hyperaccurate,
                    (rec, ints, resid, xhat, bshape, npts, x, wf, cf),
@@ -307,7 +307,7 @@ class NativeConicFit(ConicFit):
                 val["uncorrected_u"] = rec[:, 24:30].reshape(bshape + (6,))
                 val["hyperaccurate"] = True
             flags = ints[:, 2]
-            if flags.any():
+            if (flags & 3).any():  # (F_UNREPRESENTABLE, F_WEIGHTS_RESCALED)
                 val["unrepresentable"] = (flags & 1).astype(bool).reshape(bshape)
             if xhat is not None:
                 xh = xhat.reshape(bshape + (npts, 2))
@@ -335,6 +335,9 @@ class NativeConicFit(ConicFit):
         without making them)."""
         d = self.__dict__
         rec, ints, resid, _, bshape, npts = self._raw[:6]
+        if resid is None:  # (a big batch: computed now, the same numbers as in the fit)
+            xf, off, wf, cf, f0, n_threads = self._core_args
+            resid = core().conic_residuals(xf, off, wf, cf, rec, ints, f0, n_threads)
         if not bshape:
             d["u"] = rec[0, 0:6]
             d["status"] = ints[0, 0, ...]
@@ -381,7 +384,11 @@ _F64 = np.dtype(np.float64)
 _I64 = np.int64
 #: columns of the kernel's packed per-problem record (checked against the extension's
 #: REC_COLUMNS when it is loaded)
-_REC = 36
+_REC = 24
+#: points of a batch up to which the kernels keep the residuals of their fits; a bigger
+#: batch gets them on first access (computed again, the same numbers: its outputs then
+#: stay smaller than its input)
+EAGER_RESIDUAL_POINTS = 1 << 16
 _empty = np.empty
 _new = object.__new__
 _CORE_FIELDS = frozenset(("u", "status", "n_iter", "cost", "sigma", "residuals"))
@@ -426,12 +433,13 @@ def quick_conic(points, method, model, tol, max_iter, errors, n_threads):
     if method == "ml":  # (with the corrected points)
         rec, ints, resid, xhat, n_not_ok = c.fit_conic(
             xf, off, None, None, None, _METHOD_IDS[method], f0, tol, max_iter, 0, False, True,
-            0, 0, True, False, nthr,
+            0, 0, True, False, len(xf) <= EAGER_RESIDUAL_POINTS, nthr,
         )
     else:  # (the outputs in one array made here, cheaper than exported from the extension:
         # rec (P, _REC), then ints (P, 3) as int64, then the residuals (T); views on first use)
         p = len(off) - 1
-        buf = _empty((_REC + 3) * p + len(xf))
+        t = len(xf)
+        buf = _empty((_REC + 3) * p + (t if t <= EAGER_RESIDUAL_POINTS else 0))
         n_not_ok = c.fit_conic_into(xf, off, _METHOD_IDS[method], f0, tol, max_iter, nthr, buf)
         return _result(method, model, n_not_ok, False, None, (xf, off, None, None, f0, nthr),
                        (buf, p, bshape, npts, points))
@@ -483,8 +491,9 @@ def _raw_of(d: dict):
             return None
         buf, p, bshape, npts, x = packed
         r = _REC * p
+        resid = buf[r + 3 * p:] if len(buf) > (_REC + 3) * p else None
         raw = (buf[:r].reshape(p, _REC), buf[r:r + 3 * p].view(_I64).reshape(p, 3),
-               buf[r + 3 * p:], None, bshape, npts, x, None, None)
+               resid, None, bshape, npts, x, None, None)
         d["_raw"] = raw
     return raw
 

@@ -259,7 +259,7 @@ def test_kernel_rejects_malformed_arrays():
     """The binding checks what it must to stay memory-safe."""
     core = _native.core()
     x = np.zeros((10, 2))
-    args = (None, None, None, 3, 600.0, 1e-10, 100, 0, False, True, 0, 0, False, False, 1)
+    args = (None, None, None, 3, 600.0, 1e-10, 100, 0, False, True, 0, 0, False, False, True, 1)
     with pytest.raises(ValueError):
         core.fit_conic(x, np.array([0, 11], dtype=np.int64), *args)
     with pytest.raises(ValueError):

@@ -25,7 +25,8 @@ constexpr int kWeightExp = 64;
 //: points the self-check evaluates at most
 constexpr int kSelfCheckPoints = 32;
 
-enum ResultFlags : int { F_UNREPRESENTABLE = 1, F_WEIGHTS_RESCALED = 2 };
+// (F_FLIPPED: u' is the method's estimate negated, for the residuals' recomputation)
+enum ResultFlags : int { F_UNREPRESENTABLE = 1, F_WEIGHTS_RESCALED = 2, F_FLIPPED = 4 };
 
 struct ConicInput {
   const double* x;        // T * 2
@@ -43,33 +44,35 @@ struct ConicInput {
 //       sigma | wfac (the power of two the weights were divided by, 1 if none) |
 //       the ellipse: centre cx, cy, semi-axes a >= b, angle, ConicType code (computed from
 //       u' and the similarity, accurate far from the origin)
+//       [kRecHyper columns with the hyperaccurate correction: | u and u' before it]
 //   ints (P, kInts) int64: status | n_iter | flags (ResultFlags)
-//   resid (T,) signed Sampson distances in pixels (NaN at non-finite points)
-//       | u and u' before the hyperaccurate correction (the same without it)
-constexpr int kRec = 36, kInts = 3;
+//   resid (T,) signed Sampson distances in pixels (NaN at non-finite points), or none:
+//       conic_residuals_one computes the same numbers later from rec
+constexpr int kRec = 24, kRecHyper = 36, kInts = 3;
 enum RecCol : int { R_U = 0, R_UN = 6, R_NORM = 12, R_COST = 15, R_SIGMA = 16, R_WFAC = 17,
                     R_ELL = 18, R_TYPE = 23, R_U0 = 24, R_UN0 = 30 };
 enum IntCol : int { I_STATUS = 0, I_NITER = 1, I_FLAGS = 2 };
 
 struct ConicOutput {
-  double* rec;
+  double* rec;     // P * rec_stride
   std::int64_t* ints;
-  double* resid;
+  double* resid;   // T, or nullptr (not kept)
   double* xhat;    // T * 2 corrected points (ml) or nullptr
+  int rec_stride;  // kRec, or kRecHyper with the hyperaccurate correction
 };
 
 inline void fill_failed(std::int64_t i, std::int64_t a0, std::int64_t a1, const ConicOutput& o,
                         int status) {
-  double* r = o.rec + kRec * i;
-  for (int k = 0; k < 6; ++k) {
-    r[R_U + k] = kNaN; r[R_UN + k] = kNaN; r[R_U0 + k] = kNaN; r[R_UN0 + k] = kNaN;
-  }
+  double* r = o.rec + o.rec_stride * i;
+  for (int k = 0; k < 6; ++k) { r[R_U + k] = kNaN; r[R_UN + k] = kNaN; }
+  if (o.rec_stride == kRecHyper)
+    for (int k = 0; k < 6; ++k) { r[R_U0 + k] = kNaN; r[R_UN0 + k] = kNaN; }
   o.ints[kInts * i + I_STATUS] = status;
   r[R_COST] = kNaN;
   r[R_SIGMA] = kNaN;
   for (int k = 0; k < 5; ++k) r[R_ELL + k] = kNaN;
   r[R_TYPE] = CT_INVALID;
-  for (std::int64_t a = a0; a < a1; ++a) o.resid[a] = kNaN;
+  if (o.resid) for (std::int64_t a = a0; a < a1; ++a) o.resid[a] = kNaN;
   if (o.xhat) for (std::int64_t a = a0; a < a1; ++a) { o.xhat[2 * a] = kNaN; o.xhat[2 * a + 1] = kNaN; }
 }
 
@@ -114,6 +117,59 @@ inline void conic_normalization(const double* x, const double* w, int N, double 
   rms = dmax * std::sqrt(r2 / wss);
 }
 
+// The self-check of a fit to unit-weight points: the relative differences, at the points
+// 0, stride, 2 stride, ..., between the residual r_a of the fit and the Sampson distance
+// (xi_a, u) / |T_a^T u| of the returned user-coordinate u (+inf where NaN), four points
+// at a time; their count
+inline int self_check_unit(const double* x, const double* r, int N, int stride,
+                           const Vec<6>& uu, double f0, double r_eff, double* rel) {
+  const double u0 = uu[0], u1 = uu[1], u2 = uu[2], u3 = uu[3], u4 = uu[4], u5 = uu[5];
+  const double f2 = 2 * f0, ff = f0 * f0;
+  int n = 0, a = 0;
+  for (; a + 3 * stride < N; a += 4 * stride, n += 4) {
+    V4 X, Y, R;
+    for (int k = 0; k < 4; ++k) {
+      const int b = a + k * stride;
+      X[k] = x[2 * b]; Y[k] = x[2 * b + 1]; R[k] = r[b];
+    }
+    const V4 num = X * X * u0 + 2 * X * Y * u1 + Y * Y * u2 + f2 * X * u3 + f2 * Y * u4 + ff * u5;
+    const V4 t0 = 2 * (X * u0 + Y * u1 + f0 * u3), t1 = 2 * (X * u1 + Y * u2 + f0 * u4);
+    const V4 ru = num / vsqrt(t0 * t0 + t1 * t1);
+    const V4 e = vabs(ru - R) / (r_eff + vabs(R));
+    for (int k = 0; k < 4; ++k) rel[n + k] = std::isnan(e[k]) ? kInf : e[k];
+  }
+  for (; a < N; a += stride, ++n) {
+    const double X = x[2 * a], Y = x[2 * a + 1], R = r[a];
+    const double num = X * X * u0 + 2 * X * Y * u1 + Y * Y * u2 + f2 * X * u3 + f2 * Y * u4 + ff * u5;
+    const double t0 = 2 * (X * u0 + Y * u1 + f0 * u3), t1 = 2 * (X * u1 + Y * u2 + f0 * u4);
+    const double e = std::fabs(num / std::sqrt(t0 * t0 + t1 * t1) - R) / (r_eff + std::fabs(R));
+    rel[n] = std::isnan(e) ? kInf : e;
+  }
+  return n;
+}
+
+// The residuals r_a in pixels from the Sampson distances s_a of the normalized fit (RMS
+// radius r_eff, orientation flip): NaN at non-finite points; +inf at a finite point so far
+// from the curve that its distance overflows (inf / inf in the Sampson quotient), as on
+// the NumPy path.  (The one formula of fit_one_conic and conic_residuals_one.)
+inline void store_residuals(const double* x, int N, const double* s, double r_eff, double flip,
+                            bool unit, double* out) {
+  if (unit) {  // (every point finite)
+    const double sc = r_eff * flip;
+    for (int a = 0; a < N; ++a) {
+      const double ra = s[a] * sc;
+      out[a] = std::isnan(ra) ? kInf : ra;
+    }
+    return;
+  }
+  for (int a = 0; a < N; ++a) {
+    const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
+    double ra = fin ? s[a] * r_eff * flip : kNaN;
+    if (fin && std::isnan(ra)) ra = kInf;
+    out[a] = ra;
+  }
+}
+
 inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutput& o, int method,
                           const Options& opt_in, Workspace& ws) {
   const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
@@ -121,7 +177,7 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   const double* x = in.x + 2 * a0;
   const double* w = in.w ? in.w + a0 : nullptr;
   const double* cov = in.cov ? in.cov + 4 * a0 : nullptr;
-  double* rec = o.rec + kRec * i;
+  double* rec = o.rec + o.rec_stride * i;
   std::int64_t* ints = o.ints + kInts * i;
   ints[I_NITER] = 0;
   ints[I_FLAGS] = 0;
@@ -267,9 +323,12 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
   Conic::canonical_sign(uu);
   const double flip = dot<6>(uu, uraw) < 0 ? -1.0 : 1.0;
   Vec<6> un = res.u;
-  if (flip < 0) for (auto& v : un) v = -v;  // u' with the same orientation as u
+  if (flip < 0) {  // u' with the same orientation as u
+    for (auto& v : un) v = -v;
+    ints[I_FLAGS] |= F_FLIPPED;
+  }
   for (int k = 0; k < 6; ++k) { rec[R_U + k] = uu[k]; rec[R_UN + k] = un[k]; }
-  {  // the estimate before the correction (the same vector without it), signed like u
+  if (o.rec_stride == kRecHyper) {  // the estimate before the correction, signed like u
     Vec<6> u0r = conic_to_user(u_ml, cx, cy, r_eff, in.f0);
     normalize<6>(u0r);
     Vec<6> u0c = u0r;
@@ -317,23 +376,15 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
     const double e = std::fabs(r_user - ra) / (r_eff + std::fabs(ra));
     rel[nrel++] = std::isnan(e) ? kInf : e;
   };
-  if (!w && !cov) {  // (every point finite and used)
-    const double sc = r_eff * flip;
-    for (int a = 0; a < N; ++a) {
-      const double ra = s[a] * sc;
-      o.resid[a0 + a] = std::isnan(ra) ? kInf : ra;  // (see below)
-    }
-    if (rep)
-      for (int a = 0; a < N; a += stride) check(a, o.resid[a0 + a]);
+  double* rr = o.resid ? o.resid + a0 : ws.r.data();  // (the residuals, kept or not)
+  store_residuals(x, N, s, r_eff, flip, unit, rr);
+  if (unit) {  // (every point finite and used)
+    if (rep) nrel = self_check_unit(x, rr, N, stride, uu, in.f0, r_eff, rel);
   } else {
     int seen = 0;
     for (int a = 0; a < N; ++a) {
+      const double ra = rr[a];
       const bool fin = std::isfinite(x[2 * a]) && std::isfinite(x[2 * a + 1]);
-      double ra = fin ? s[a] * r_eff * flip : kNaN;
-      // (a finite point so far from the curve that its distance overflows, inf / inf in
-      // the Sampson quotient: +inf, as on the NumPy path)
-      if (fin && std::isnan(ra)) ra = kInf;
-      o.resid[a0 + a] = ra;
       if (!fin || !(ww[a] > 0) || !rep) continue;
       if (seen++ % stride) continue;
       check(a, ra);
@@ -364,10 +415,11 @@ inline void fit_one_conic(std::int64_t i, const ConicInput& in, const ConicOutpu
 // The normalized covariance (sum_a w W_a (P xi_a)(P xi_a)^T)^-_{dof} of u' at the
 // estimate, mapped to the user's u = N[K u'] (fit._normalized_cov and cov_fn).
 inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* rec_all,
-                          const std::int64_t* ints_all, double* out, Workspace& ws) {
+                          int rec_stride, const std::int64_t* ints_all, double* out,
+                          Workspace& ws) {
   double* co = out + 36 * i;
   for (int k = 0; k < 36; ++k) co[k] = kNaN;
-  const double* rec = rec_all + kRec * i;
+  const double* rec = rec_all + rec_stride * i;
   if (ints_all[kInts * i + I_STATUS] >= TOO_FEW_POINTS) return;
   const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
   const int N = static_cast<int>(a1 - a0);
@@ -398,7 +450,9 @@ inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* re
   p.N = N; p.x = xw; p.w = ww; p.cov = covw;
   p.prepare(ws);
   Vec<6> u;
-  for (int k = 0; k < 6; ++k) u[k] = rec[R_UN0 + k];  // (the covariance of the estimate itself)
+  // (the covariance of the estimate itself: before the hyperaccurate correction)
+  const int col = rec_stride == kRecHyper ? R_UN0 : R_UN;
+  for (int k = 0; k < 6; ++k) u[k] = rec[col + k];
   double* q = ws.q.data();
   p.vu(u, q);
   for (int a = 0; a < N; ++a) q[a] = q[a] > 0 ? 1.0 / q[a] : 0.0;
@@ -416,6 +470,66 @@ inline void conic_cov_one(std::int64_t i, const ConicInput& in, const double* re
   Mat<6> res = matmul<6>(jac, matmul<6>(c, transpose<6>(jac)));
   // (u' is in radius-1 coordinates: the NumPy path's scale^2 and f0^2 factors cancel to 1/rms^2)
   for (int t = 0; t < 36; ++t) co[t] = res[t] / (r * r) / wfac;
+}
+
+
+// The residuals of problem i as fit_one_conic computes them (bitwise: the same points in
+// normalized coordinates, the same u' and orientation, store_residuals), from its outputs
+// rec and ints, for fits run without keeping them (ConicOutput::resid = nullptr)
+inline void conic_residuals_one(std::int64_t i, const ConicInput& in, const double* rec_all,
+                                int rec_stride, const std::int64_t* ints_all, double* out,
+                                Workspace& ws) {
+  const std::int64_t a0 = in.offsets[i], a1 = in.offsets[i + 1];
+  const int N = static_cast<int>(a1 - a0);
+  double* r_out = out + a0;
+  const std::int64_t* ints = ints_all + kInts * i;
+  if (ints[I_STATUS] >= TOO_FEW_POINTS) {
+    for (int a = 0; a < N; ++a) r_out[a] = kNaN;
+    return;
+  }
+  const double* rec = rec_all + rec_stride * i;
+  const double* x = in.x + 2 * a0;
+  const double* w = in.w ? in.w + a0 : nullptr;
+  const double* cov = in.cov ? in.cov + 4 * a0 : nullptr;
+  const bool unit = !w && !cov;
+  const double cx = rec[R_NORM], cy = rec[R_NORM + 1], r_eff = rec[R_NORM + 2];
+  const double wfac = rec[R_WFAC];
+  ws.reserve<Conic>(N);
+  double* xw = ws.x.data();
+  double* ww = ws.w.data();
+  const double ir = 1.0 / r_eff;
+  if (unit) {
+    std::fill(ww, ww + N, 1.0);
+    for (int a = 0; a < N; ++a) { xw[2 * a] = (x[2 * a] - cx) * ir; xw[2 * a + 1] = (x[2 * a + 1] - cy) * ir; }
+  } else {
+    const int e = wfac != 1.0 ? std::ilogb(wfac) : 0;
+    for (int a = 0; a < N; ++a) {
+      const double xa = x[2 * a], ya = x[2 * a + 1];
+      const bool fin = std::isfinite(xa) && std::isfinite(ya);
+      const double wa = w ? w[a] : 1.0;
+      ww[a] = e != 0 ? std::ldexp(wa, -e) : wa;
+      xw[2 * a] = ((fin ? xa : 0.0) - cx) * ir;
+      xw[2 * a + 1] = ((fin ? ya : 0.0) - cy) * ir;
+    }
+  }
+  const double* covw = nullptr;
+  if (cov) {
+    std::vector<double>& cw = ws.c;
+    for (int a = 0; a < N; ++a)
+      for (int k = 0; k < 4; ++k)
+        cw[4 * a + k] = std::isfinite(cov[4 * a + k]) ? cov[4 * a + k] : (k == 0 || k == 3 ? 1.0 : 0.0);
+    covw = cw.data();
+  }
+  Problem<Conic> p;
+  p.model.f0 = 1.0;
+  p.N = N; p.x = xw; p.w = ww; p.cov = covw; p.wscale = wfac;
+  p.prepare_lazy(ws);
+  const double flip = (ints[I_FLAGS] & F_FLIPPED) ? -1.0 : 1.0;
+  Vec<6> u;  // the method's estimate
+  for (int k = 0; k < 6; ++k) u[k] = rec[R_UN + k] * flip;
+  double* s = ws.s.data();
+  p.sampson(u, s);
+  store_residuals(x, N, s, r_eff, flip, unit, r_out);
 }
 
 }  // namespace geomfit

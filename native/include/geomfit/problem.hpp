@@ -346,6 +346,7 @@ template <class Model> struct Problem {
       }
     }
     double ty[d];
+    ensure();  // (every point's residual by the same formula, whatever was computed before)
     for (int a = 0; a < N; ++a) {
       const double r = residual(a, u);
       tdot(a, u, ty);
