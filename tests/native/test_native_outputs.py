@@ -8,11 +8,10 @@ import pickle
 
 import numpy as np
 import pytest
+from test_native import arcs
 
 import geomfit
 from geomfit import _native
-
-from test_native import arcs
 
 
 def _fits(monkeypatch, eager: bool, *args, **kw):
