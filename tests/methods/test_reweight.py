@@ -196,3 +196,18 @@ def test_batch_and_counts():
         assert f.u.shape == (2, 3, 6)
         assert f.n_iter.shape == (2, 3) and np.all(f.n_iter >= 1)
         assert np.all(f.status == 0)
+
+
+def test_iterative_reweight_far_from_the_origin():
+    """On normalized data with the user's constraint (problem.metric), iterative reweight
+    is solvable with centres up to 1e5 px (in user coordinates 241 of these 300 fits were
+    NUMERICAL and 55 MAX_ITER); both backends reach the same fixed point."""
+    rng = np.random.default_rng(0)
+    c = rng.uniform(-1e5, 1e5, (300, 1, 2))
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    x = c + np.stack([150 * np.cos(t), 80 * np.sin(t)], -1)[None] + rng.normal(0, 0.5, (300, 50, 2))
+    ref = geomfit.fit_conic(x, "iterative_reweight", backend="numpy", errors="nan")
+    nat = geomfit.fit_conic(x, "iterative_reweight", backend="native", errors="nan")
+    assert np.all(ref.ok) and np.all(nat.ok)
+    assert np.max(unit_distance(ref.u, nat.u)) < 1e-8
+    np.testing.assert_allclose(ref.ellipse.semi_axes, nat.ellipse.semi_axes, rtol=1e-7)

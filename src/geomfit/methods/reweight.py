@@ -134,6 +134,7 @@ def _anderson(g_hist, d_hist, n_hist, g_new):
     name="iterative_reweight",
     iterative=True,
     invariant=False,
+    metric_aware=True,
     minimizes="fixed point of u = argmin_{||u||=1} sum_a W_a (u, xi_a)^2 with W_a = 1/(u, V0_a u)",
     reference=(
         "Kanatani, Sugaya, Kanazawa, Ellipse Fitting for Computer Vision (2016), "
@@ -146,14 +147,16 @@ def iterative_reweight(problem: Problem, ctx: MethodContext) -> MethodOutput:
 
     Starts from ``W = 1`` (LS).  Its fixed point is *not* the minimizer of the
     Sampson error (the normalization ``||u|| = 1`` biases it), and it depends on the
-    coordinate system (not run on normalized data).
+    coordinate system: like LS it runs on normalized data with the user's constraint
+    ``||K u'|| = 1`` (``problem.metric = K^T K``: the same fixed point, solvable far from
+    the origin, where the user-coordinate moment matrix has lost every digit).
     """
     n = problem.n
 
     def step(prob: Problem, wt: np.ndarray):
         m = prob.moment(wt)
-        eye = np.broadcast_to(np.eye(n), m.shape)
-        return gen_eig_max(eye, sym(m))
+        metric = prob.metric if prob.metric is not None else np.broadcast_to(np.eye(n), m.shape)
+        return gen_eig_max(metric, sym(m))
 
     return reweight_loop(problem, ctx, step)
 
