@@ -141,9 +141,9 @@ template <class Model> struct Problem {
       const double wa = c ? w[a] * c[a] : w[a];
       if (wa == 0.0) continue;
       const double* z = xi + a * n;
-      for (int i = 0; i < n; ++i) {
-        const double zi = wa * z[i];
-        for (int j = i; j < n; ++j) m[i * n + j] += zi * z[j];
+      for (int i = 0; i < n; ++i) {  // (whole rows: a fixed-length loop that vectorizes;
+        const double zi = wa * z[i];  // the upper triangle is kept, the same numbers)
+        for (int j = 0; j < n; ++j) m[i * n + j] += zi * z[j];
       }
     }
     mirror_upper<n>(m);

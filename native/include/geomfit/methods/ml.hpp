@@ -92,6 +92,37 @@ inline double foot_residual(const Model& model, const double* xa, const double* 
   return s;
 }
 
+// One step of foot_points below for a conic with identity covariances, four points at a
+// time (simd.hpp), the arithmetic of foot_residual and of the step per point: the points
+// [0, returned index) of `nxt`, their `chk` and `change` folded in
+inline int foot_step_conic_lanes(double f0, const double* x, const double* cur, int N,
+                                 const Vec<6>& u, double* nxt, double& chk, double& change) {
+  const double u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3], u4 = u[4], u5 = u[5];
+  const double f2 = 2 * f0, ff = f0 * f0;
+  V4 ck = v4(0.0), ch = v4(0.0);
+  const V4 zero = v4(0.0);
+  int a = 0;
+  for (; a + 4 <= N; a += 4) {
+    const V4 X = load_x4(cur, a), Y = load_y4(cur, a);
+    const V4 px = load_x4(x, a), py = load_y4(x, a);
+    // s* = (u, xi(x_hat)) + (T^T u, x - x_hat) (foot_residual's order of the sums)
+    const V4 t0 = 2 * (X * u0 + Y * u1 + f0 * u3), t1 = 2 * (X * u1 + Y * u2 + f0 * u4);
+    V4 sv = zero;
+    sv += (X * X) * u0; sv += (2 * X * Y) * u1; sv += (Y * Y) * u2;
+    sv += (f2 * X) * u3; sv += (f2 * Y) * u4; sv += v4(ff) * u5;
+    sv += (px - X) * t0; sv += (py - Y) * t1;
+    V4 q = zero;
+    q += t0 * t0; q += t1 * t1;
+    const V4 c = select(q > 0.0, sv / q, zero);
+    const V4 nx = px - c * t0, ny = py - c * t1;
+    for (int k = 0; k < 4; ++k) { nxt[2 * (a + k)] = nx[k]; nxt[2 * (a + k) + 1] = ny[k]; }
+    ck += (nx - nx) + (ny - ny);
+    ch = vmax(ch, vmax(vabs(nx - X), vabs(ny - Y)));
+  }
+  for (int k = 0; k < 4; ++k) { chk += ck[k]; change = std::max(change, ch[k]); }
+  return a;
+}
+
 // Foot points of the data on the curve u (geometric.foot_points): from `start` (nullptr:
 // the data) iterate x_hat <- x - s* V0[x] T^T u / (T^T u, V0[x] T^T u),
 // s* = (u, xi(x_hat)) + (T^T u, x - x_hat), on all points together until no coordinate
@@ -115,7 +146,11 @@ double foot_points(const Problem<Model>& p, const Vec<Model::n>& u, const double
   for (int it = 0; it < kFootMaxIter; ++it) {
     double chk = 0.0;  // NaN once any new coordinate is not finite (v - v)
     double change = 0.0;
-    for (int a = 0; a < N; ++a) {
+    int a = 0;
+    if constexpr (std::is_same_v<Model, Conic>) {
+      if (!p.cov) a = foot_step_conic_lanes(p.model.f0, p.x, cur, N, u, nxt, chk, change);
+    }
+    for (; a < N; ++a) {
       const double* xa = p.x + a * d;
       const double* ha = cur + a * d;
       double tu[d], vtu[d];
