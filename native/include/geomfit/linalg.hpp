@@ -268,7 +268,9 @@ template <int n> inline bool solve(Mat<n> a, Vec<n>& b) {
     for (int i = k + 1; i < n; ++i) {
       const double f = a[i * n + k] * inv;
       if (f == 0.0) continue;
-      for (int j = k + 1; j < n; ++j) a[i * n + j] -= f * a[k * n + j];
+      // (whole rows: a fixed-length loop that vectorizes; the columns up to k, never
+      // read again, take values of no use, the others the same numbers)
+      for (int j = 0; j < n; ++j) a[i * n + j] -= f * a[k * n + j];
       b[i] -= f * b[k];
     }
   }
