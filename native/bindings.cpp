@@ -19,6 +19,8 @@
 namespace nb = nanobind;
 using namespace geomfit;
 
+void bind_robust(nb::module_&);  // robust_bindings.cpp
+
 // the kernel build in use (kernels/dispatch.hpp)
 static geomfit_entry::Kernels g_kernels = geomfit_entry::select_kernels(geomfit_entry::isa_from_env());
 
@@ -200,6 +202,7 @@ NB_MODULE(_core, m) {
                                          static_cast<int>(R_NORM), static_cast<int>(R_COST),
                                          static_cast<int>(R_SIGMA), static_cast<int>(R_WFAC));
   m.attr("n_methods") = static_cast<int>(M_COUNT);
+  bind_robust(m);
   m.def("isa", []() { return std::string(g_kernels.isa); },
         "the instruction set of the kernel build in use: 'avx2' (AVX2 + FMA) or 'base'");
   m.def("set_isa", [](const std::string& want) {

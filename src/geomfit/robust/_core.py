@@ -13,7 +13,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .. import _native
 from ..errors import ShapeError, Status
+from . import _notes
 from .estimators import estimator_for
 from .options import SCORINGS, RobustOptions, from_keywords, resolve
 from .result import STOP_REASONS, RobustFit
@@ -181,7 +183,7 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
     s = est.sample_size
     if n < s:
         return _Consensus(None, np.zeros(n, bool), 0, 0, "too_few_points", math.nan,
-                          note=f"{n} point(s) with finite coordinates; a minimal sample needs {s}")
+                          note=_notes.too_few(n, s))
     why = est.check_data(x)
     if why:
         return _Consensus(None, np.zeros(n, bool), 0, 0, "degenerate_data", math.nan, note=why)
@@ -247,16 +249,13 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
                 needed = _trials_needed(int(np.sum(best_r <= t)), n, s, float(o.confidence), eta)
     if best_u is None:
         return _Consensus(None, np.zeros(n, bool), trials, n_cand, "no_valid_model", math.nan,
-                          note=f"none of the {trials} samples gave a valid model (repeated, "
-                          "collinear or otherwise degenerate points)")
+                          note=_notes.no_valid_model(trials))
     mask = best_r <= t
     lnfa = _log10_nfa(best_r, t, s, n_cand, float(o.significance_band))
     to_user = _user_map(est, kmat)
     if bool(o.significance) and not lnfa < 0:
         return _Consensus(to_user(best_u), np.zeros(n, bool), trials, n_cand, "no_consensus", lnfa,
-                          note=f"the best model's {int(mask.sum())} point(s) within {o.threshold:g} px "
-                          f"are what unstructured data give by chance (log10 NFA = {lnfa:.1f} >= 0): "
-                          "no structure among the points (outliers only?)")
+                          note=_notes.no_consensus(int(mask.sum()), float(o.threshold), lnfa))
     reason = "converged" if max(needed, min_trials) <= trials else "max_trials"
     weights = start = None
     if math.isfinite(float(o.influence)):
@@ -340,7 +339,8 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
 # --- the public loop ---------------------------------------------------------------------------
 
 
-def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> RobustFit:
+def ransac(model, data, options: RobustOptions | None = None, *, backend: str = "auto",
+           n_threads: int | None = None, **kwargs) -> RobustFit:
     """Robust fit of any model by batched sample consensus, finished by an optimal fit.
 
     0. **Normalization**: each problem's finite points are similarity-normalized once
@@ -410,6 +410,19 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     options : RobustOptions, optional
         The settings (every field documented there, with its unit); unset fields take
         the model's defaults (``model.options``), then the generic ones.
+    backend : {"auto", "native", "numpy"}
+        Where steps 0-5 and the bounded-influence step run.  ``"auto"``: the compiled
+        consensus loop (``_core.robust_consensus``: the same algorithm, every refit on the
+        methods' native kernels, ~10-40x faster) for the built-in conic and
+        fundamental-matrix estimators when every method the options name has a native
+        kernel, else this Python loop; ``"native"``: the compiled loop or
+        InvalidParameterError; ``"numpy"``: the Python loop.  The two loops draw different
+        minimal samples from the same ``rng`` (the compiled one from a counter-based
+        generator keyed by seed, problem and trial), so their results agree in
+        distribution, not bit for bit.  The final refit is the same for both.
+    n_threads : int, optional
+        Threads of the compiled loop (over the problems of a batch) and of the final
+        refit; None: all cores.  The results do not depend on it.
     **kwargs
         Any field of :class:`RobustOptions` (``threshold``, ``scoring``, ``confidence``,
         ``min_trials``, ``max_trials``, ``lo_method``, ``final_method``, ``influence``,
@@ -451,7 +464,21 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     lnfa = np.full(p, np.nan)
     reasons = np.empty(p, dtype=object)
     notes = np.full(p, None, dtype=object)
-    for i in range(p):
+    backend = _native.check_backend(backend)
+    nthr = _native.check_threads(n_threads)
+    from . import _native_loop
+
+    kind, why = _native_loop.native_plan(est, o, backend)
+    use_native = _native_loop.check_backend(backend, kind, why)
+    if use_native:
+        masks, w_n, model_u, start_u, n_trials, n_cand, lnfa, reasons, notes = (
+            _native_loop.native_consensus(kind, est, xf, o, gen, nthr))
+        if influence:
+            wts = w_n
+        fin_count = np.isfinite(xf).all(axis=-1).sum(axis=-1)
+        for i in np.flatnonzero((reasons == "too_few_points") & (fin_count < npts)):
+            notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+    for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)
         fidx = np.flatnonzero(fin)
         c = _consensus(est, xf[i][fidx], o, gen)

@@ -19,6 +19,8 @@ def ransac_conic(
     lo_method: str | None = None,
     rng=None,
     options: RobustOptions | None = None,
+    backend: str = "auto",
+    n_threads: int | None = None,
     **kwargs,
 ) -> RobustFit:
     """Robust conic fit: 5-point sample consensus, then the optimal fit on the inliers.
@@ -43,6 +45,12 @@ def ransac_conic(
     options : RobustOptions, optional
         Every other setting (:class:`~geomfit.RobustOptions`; the keyword arguments
         override it).
+    backend : {"auto", "native", "numpy"}
+        The compiled consensus loop (default where the options allow it) or the Python one
+        (see :func:`geomfit.robust.ransac`).
+    n_threads : int, optional
+        Threads over the problems of a batch (None: all cores); the results do not
+        depend on it.
     **kwargs
         Fields of :class:`~geomfit.RobustOptions` (``scoring``, ``confidence``,
         ``min_trials``, ``max_trials``, ...), as in :func:`geomfit.robust.ransac`.
@@ -69,7 +77,8 @@ def ransac_conic(
     from ..models import ConicModel
 
     est = ConicEstimator(ConicModel(f0=f0))
-    return ransac(est, points, options, threshold=_threshold(threshold, options, 2.0), rng=rng,
+    return ransac(est, points, options, backend=backend, n_threads=n_threads,
+                  threshold=_threshold(threshold, options, 2.0), rng=rng,
                   lo_method=lo_method, final_method=method, **kwargs)
 
 
@@ -93,6 +102,8 @@ def ransac_fundamental(
     lo_method: str | None = None,
     rng=None,
     options: RobustOptions | None = None,
+    backend: str = "auto",
+    n_threads: int | None = None,
     **kwargs,
 ) -> RobustFit:
     """Robust fundamental matrix: 7-point (or 8-point) sample consensus, then the
@@ -118,7 +129,7 @@ def ransac_fundamental(
         Local-optimization refits (default ``"direct"``: LM on the rank-2 manifold;
         ``"fns"`` if it is not registered; unconstrained methods are followed by the
         SVD rank-2 correction).
-    rng, options, **kwargs
+    rng, options, backend, n_threads, **kwargs
         As in :func:`ransac_conic`; ``min_trials`` defaults to :data:`MIN_TRIALS_F`.
 
     Returns
@@ -131,5 +142,6 @@ def ransac_fundamental(
 
     data = as_correspondences(x1, x2)
     est = FundamentalEstimator(FundamentalModel(f0=f0), solver=solver)
-    return ransac(est, data, options, threshold=_threshold(threshold, options, 1.0), rng=rng,
+    return ransac(est, data, options, backend=backend, n_threads=n_threads,
+                  threshold=_threshold(threshold, options, 1.0), rng=rng,
                   lo_method=lo_method, final_method=method, **kwargs)
