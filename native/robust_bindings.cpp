@@ -12,48 +12,50 @@
 #include <thread>
 #include <vector>
 
-#include "geomfit/batch.hpp"
-#include "geomfit/robust/driver.hpp"
+#include "kernels/dispatch.hpp"
+#include "kernels/robust_entry.hpp"
 
 namespace nb = nanobind;
-using namespace geomfit;
+
+namespace geomfit {
+void robust_consensus_batch(const geomfit_entry::RobustArgs&);
+}
+#if defined(GEOMFIT_HAVE_AVX2)
+namespace geomfit_avx2 {
+void robust_consensus_batch(const geomfit_entry::RobustArgs&);
+}
+#endif
 
 namespace {
 
 using CArr = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
 using IArr = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
-// the float and integer options, in the order of src/geomfit/robust/_native_loop.py
+// the float and integer options, in the order of src/geomfit/robust/_native_loop.py (_pack)
 constexpr std::size_t kPF = 9, kPI = 20;
+constexpr int kRInts = 4;
+// method ids below these: fundamental_fit.hpp FM_COUNT, methods/registry.hpp M_COUNT
+constexpr int kFundMethods = 10, kConicMethods = 12;
 
-robust::Params unpack(const double* f, const std::int64_t* i, std::uint64_t seed) {
-  robust::Params o;
-  o.threshold = f[0]; o.score_threshold = f[1]; o.confidence = f[2]; o.eta = f[3];
-  o.lo_multiplier = f[4]; o.lo_support = f[5]; o.band = f[6]; o.influence = f[7]; o.core_tol = f[8];
-  o.scoring = static_cast<int>(i[0]);
-  o.min_trials = i[1]; o.max_trials = i[2]; o.first_batch = i[3]; o.max_batch = i[4]; o.batch_size = i[5];
-  o.lo = i[6] != 0;
-  o.lo_method = static_cast<int>(i[7]); o.lo_max_iter = static_cast<int>(i[8]);
-  o.lo_iterations = static_cast<int>(i[9]); o.lo_steps = static_cast<int>(i[10]);
-  o.small_lo_method = static_cast<int>(i[11]); o.small_lo_max = static_cast<int>(std::min<std::int64_t>(i[12], 2147483647));
-  o.small_lo_max_iter = static_cast<int>(i[13]);
-  o.preempt_min_points = i[14]; o.preempt_points = i[15]; o.preempt_keep = i[16];
-  o.significance = i[17] != 0;
-  o.influence_min_dof = static_cast<int>(i[18]); o.core_method = static_cast<int>(i[19]);
-  o.seed = seed;
-  return o;
+// the build of the loop for this processor (GEOMFIT_ISA=base: the baseline, as the kernels)
+geomfit_entry::RobustFn select_robust() {
+#if defined(GEOMFIT_HAVE_AVX2)
+  if (geomfit_entry::isa_from_env() != "base" && geomfit_entry::cpu_has_avx2())
+    return &geomfit_avx2::robust_consensus_batch;
+#endif
+  return &geomfit::robust_consensus_batch;
 }
 
-void check_params(const robust::Params& o, int n_methods) {
-  auto method_ok = [&](int m, bool optional) { return (optional && m == -1) || (m >= 0 && m < n_methods); };
-  if (!(o.threshold > 0) || !(o.score_threshold > 0) || !(o.confidence > 0 && o.confidence < 1) ||
-      !(o.eta > 0 && o.eta <= 1) || !(o.band > 0) || !(o.influence > 0) || !(o.core_tol > 0) ||
-      o.scoring < 0 || o.scoring > 2 || o.min_trials < 0 || o.max_trials < 1 || o.first_batch < 1 ||
-      o.max_batch < 1 || (o.batch_size < 1 && o.batch_size != -1) || o.lo_max_iter < 1 ||
-      o.lo_iterations < 0 || o.lo_steps < 0 || o.small_lo_max_iter < 1 || o.preempt_points < 1 ||
-      o.preempt_keep < 1 || !method_ok(o.lo_method, false) || !method_ok(o.small_lo_method, true) ||
-      !method_ok(o.core_method, false))
-    throw std::invalid_argument("invalid robust options");
+void check_params(const double* f, const std::int64_t* i, int n_methods) {
+  auto method_ok = [&](std::int64_t m, bool optional) { return (optional && m == -1) || (m >= 0 && m < n_methods); };
+  auto fits_int = [](std::int64_t v, std::int64_t lo) { return v >= lo && v <= 2147483647; };
+  const bool ok = f[0] > 0 && f[1] > 0 && f[2] > 0 && f[2] < 1 && f[3] > 0 && f[3] <= 1 && f[4] > 0 &&
+                  f[5] > 0 && f[6] > 0 && f[7] > 0 && f[8] > 0 && i[0] >= 0 && i[0] <= 2 && i[1] >= 0 &&
+                  i[2] >= 1 && i[1] <= i[2] && i[3] >= 1 && i[4] >= 1 && (i[5] >= 1 || i[5] == -1) &&
+                  method_ok(i[7], false) && fits_int(i[8], 1) && fits_int(i[9], 0) && fits_int(i[10], 0) &&
+                  method_ok(i[11], true) && fits_int(i[12], 0) && fits_int(i[13], 1) && i[14] >= 0 &&
+                  i[15] >= 1 && i[16] >= 1 && fits_int(i[18], 0) && method_ok(i[19], false);
+  if (!ok) throw std::invalid_argument("invalid robust options");
 }
 
 // model 0: fundamental matrix (x (T, 4), solver 7 or 8), 1: conic (x (T, 2))
@@ -76,11 +78,10 @@ nb::tuple robust_consensus(int model, CArr x, IArr offsets, CArr pf, IArr pi, st
   const double* xd = x.data();
   for (std::int64_t k = 0; k < T * static_cast<std::int64_t>(d); ++k)
     if (!std::isfinite(xd[k])) throw std::invalid_argument("x must be finite (the caller drops the other points)");
-  const robust::Params o = unpack(pf.data(), pi.data(), seed);
-  check_params(o, model == 0 ? static_cast<int>(FM_COUNT) : static_cast<int>(M_COUNT));
+  check_params(pf.data(), pi.data(), model == 0 ? kFundMethods : kConicMethods);
   const std::size_t P = np1 - 1, t = static_cast<std::size_t>(T);
   const std::size_t nd = 1 + 2 * n;
-  auto* ints = new std::int64_t[std::max<std::size_t>(P * robust::kRInts, 1)];
+  auto* ints = new std::int64_t[std::max<std::size_t>(P * kRInts, 1)];
   auto* dbl = new double[std::max<std::size_t>(P * nd, 1)];
   auto* mask = new bool[std::max<std::size_t>(t, 1)];
   auto* wts = new double[std::max<std::size_t>(t, 1)];
@@ -91,29 +92,19 @@ nb::tuple robust_consensus(int model, CArr x, IArr offsets, CArr pf, IArr pi, st
   {
     nb::gil_scoped_release release;
     std::vector<unsigned char> m8(std::max<std::size_t>(t, 1));
-    auto body = [&](std::int64_t i, Workspace& ws) {
-      const std::int64_t a0 = off[i];
-      const int N = static_cast<int>(off[i + 1] - a0);
-      const std::size_t ii = static_cast<std::size_t>(i);
-      if (model == 0) {
-        const robust::ProblemOut<9> po{ints + robust::kRInts * ii, dbl + nd * ii, m8.data() + a0, wts + a0};
-        robust::consensus_fundamental(xd + 4 * a0, N, o, solver, f0, static_cast<std::uint64_t>(i), ws, po);
-      } else {
-        const robust::ProblemOut<6> po{ints + robust::kRInts * ii, dbl + nd * ii, m8.data() + a0, wts + a0};
-        robust::consensus_conic(xd + 2 * a0, N, o, f0, static_cast<std::uint64_t>(i), ws, po);
-      }
-    };
     // one problem per thread at a time (a problem's result depends on nothing but its
     // points, the options, the seed and its index)
-    const std::int64_t np = static_cast<std::int64_t>(P);
     static const int hw = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-    int nt = n_threads <= 0 ? hw : n_threads;
-    nt = static_cast<int>(std::min<std::int64_t>(nt, np));
-    parallel_for(np, std::max(nt, 1), body);
+    const std::int64_t np = static_cast<std::int64_t>(P);
+    const int nt = static_cast<int>(std::max<std::int64_t>(1, std::min<std::int64_t>(n_threads <= 0 ? hw : n_threads, np)));
+    static const geomfit_entry::RobustFn run = select_robust();
+    const geomfit_entry::RobustArgs args{model, xd, off, np, pf.data(), pi.data(), seed, f0, solver, nt,
+                                         ints, dbl, m8.data(), wts};
+    run(args);
     for (std::size_t a = 0; a < t; ++a) mask[a] = m8[a] != 0;
   }
   return nb::make_tuple(
-      nb::ndarray<nb::numpy, std::int64_t>(ints, {P, static_cast<std::size_t>(robust::kRInts)}, ci),
+      nb::ndarray<nb::numpy, std::int64_t>(ints, {P, static_cast<std::size_t>(kRInts)}, ci),
       nb::ndarray<nb::numpy, double>(dbl, {P, nd}, cd), nb::ndarray<nb::numpy, bool>(mask, {t}, cm),
       nb::ndarray<nb::numpy, double>(wts, {t}, cw));
 }
@@ -127,5 +118,5 @@ void bind_robust(nb::module_& m) {
         "the sample-consensus search of robust/_core.py for the fundamental matrix (model 0) "
         "or the conic (model 1): (ints (P, 4), dbl (P, 1 + 2n), mask (T,), weights (T,))");
   m.attr("ROBUST_COLUMNS") = nb::make_tuple(static_cast<int>(kPF), static_cast<int>(kPI),
-                                            robust::kRInts);
+                                            kRInts);
 }

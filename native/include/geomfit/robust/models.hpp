@@ -39,10 +39,6 @@ struct FundRobust {
   int s = 7;            // 7 or 8 (the solver)
   double c[4] = {0, 0, 0, 0}, scale = 1.0, f0u = 600.0;  // the normalization and the user's f0
   const Points<4>* pts = nullptr;
-  // kernel outputs of one refit
-  std::vector<double> resid;
-  double rec[kFRec];
-  std::int64_t ints[kFInts];
 
   int sample_size() const { return s; }
   bool degenerate(const double* p) const { return repeated(p, s, 4, 0, 2) || repeated(p, s, 4, 2, 2); }
@@ -68,35 +64,55 @@ struct FundRobust {
     }
   }
 
-  // the refit of the points with weights w > 0 by the fundamental kernel `method` (FundMethodId):
-  // unconstrained methods followed by the SVD rank-2 correction in the frame they ran in, no
-  // planar test, no LM safeguard; false where it failed
+  // the refit of the points with weights w > 0 by the fundamental method `method`
+  // (FundMethodId) from u0, as MinimalSolverEstimator.refit_u does it: those points packed and
+  // similarity-normalized, the method, unconstrained methods followed by the SVD rank-2
+  // correction in that frame, u mapped back (no checks, self-check, planar test or LM
+  // safeguard: the refits are only scored).  d2: the squared distances of all points.
   bool refit(const double* w, int method, const Vec<9>* u0, double tol, int max_iter, Workspace& ws,
              Vec<9>& u, double* d2) {
     const int N = pts->N;
-    int used = 0;
-    for (int a = 0; a < N; ++a) used += w[a] > 0;
-    if (used <= s) return false;
-    resid.resize(static_cast<std::size_t>(N));
-    const std::int64_t off[2] = {0, N};
-    double u0buf[9];
-    if (u0) for (int k = 0; k < 9; ++k) u0buf[k] = (*u0)[k];
-    const FundInput in{pts->x.data(), off, w, nullptr, u0 ? u0buf : nullptr, 1.0};
-    const FundOutput out{rec, ints, resid.data()};
+    int M = 0;
+    for (int a = 0; a < N; ++a) M += w[a] > 0;
+    if (M <= s) return false;
+    ws.reserve<Fundamental>(M);
+    double* xc = ws.xu.data();
+    double* wc = ws.w.data();
+    for (int a = 0, k = 0; a < N; ++a) {
+      if (!(w[a] > 0)) continue;
+      for (int c2 = 0; c2 < 4; ++c2) xc[4 * k + c2] = pts->x[static_cast<std::size_t>(4 * a + c2)];
+      wc[k++] = w[a];
+    }
+    double cc[4], rms;
+    fundamental_normalization(xc, wc, M, cc, rms);
+    if (!(rms > 0) || !std::isfinite(rms)) return false;
+    double* xn = ws.x.data();
+    const double ir = 1.0 / rms;
+    for (int k = 0; k < 4 * M; ++k) xn[k] = (xc[k] - cc[k % 4]) * ir;
+    Problem<Fundamental> p;
+    p.model.f0 = 1.0;
+    p.N = M; p.x = xn; p.w = wc;
+    p.prepare_lazy(ws);
     FundOptions fo;
     fo.base.tol = tol;
     fo.base.max_iter = max_iter;
     fo.base.safeguard = false;
-    fo.rank = (method == FM_EFNS || method == FM_DIRECT) ? RK_NONE : RK_SVD;
-    fo.planar = false;
-    fit_one_fundamental(0, in, out, method, fo, ws);
-    if (ints[FI_STATUS] >= TOO_FEW_POINTS) return false;
-    for (int k = 0; k < 9; ++k) u[k] = rec[FR_U + k];
-    if (!all_finite<9>(u)) return false;
-    for (int a = 0; a < N; ++a) {
-      const double r = resid[static_cast<std::size_t>(a)];
-      d2[a] = r == r ? r * r : kInf;
+    Vec<9> u0n;
+    if (u0) {
+      u0n = *u0;
+      if (!geomfit::solve<9>(fundamental_similarity_matrix(cc, rms, 1.0), u0n) || !normalize<9>(u0n)) return false;
+      fo.base.u0 = u0n.data();
+      fo.base.init = Init::Given;
     }
+    EfnsExtra ex;
+    bool has_ex = false;
+    const Output<9> res = run_fund_method(method, p, fo, ex, has_ex);
+    if (res.status >= TOO_FEW_POINTS || !all_finite<9>(res.u)) return false;
+    const Vec<9> un = (method == FM_EFNS || method == FM_DIRECT) ? res.u : svd_correction(res.u);
+    u = fundamental_to_user(un, cc, rms, 1.0);
+    if (!normalize<9>(u) || !all_finite<9>(u)) return false;
+    const double* cl[4] = {pts->cols[0].data(), pts->cols[1].data(), pts->cols[2].data(), pts->cols[3].data()};
+    dist2_cols(u, cl, N, d2);
     return true;
   }
 
@@ -133,9 +149,6 @@ struct ConicRobust {
   static constexpr int n = 6, d = 2, dof = 5, Kmax = 1;
   double cx = 0.0, cy = 0.0, scale = 1.0, f0u = 600.0;
   const Points<2>* pts = nullptr;
-  std::vector<double> resid;
-  double rec[kRec];
-  std::int64_t ints[kInts];
 
   int sample_size() const { return 5; }
   bool degenerate(const double* p) const { return repeated(p, 5, 2, 0, 2) || collinear(p, 5); }
@@ -153,30 +166,56 @@ struct ConicRobust {
     }
   }
 
+  // the refit of the points with weights w > 0 by the conic method `method` (MethodId), as
+  // FundRobust::refit
   bool refit(const double* w, int method, const Vec<6>* u0, double tol, int max_iter, Workspace& ws,
              Vec<6>& u, double* d2) {
     const int N = pts->N;
-    int used = 0;
-    for (int a = 0; a < N; ++a) used += w[a] > 0;
-    if (used <= 5) return false;
-    resid.resize(static_cast<std::size_t>(N));
-    const std::int64_t off[2] = {0, N};
-    double u0buf[6];
-    if (u0) for (int k = 0; k < 6; ++k) u0buf[k] = (*u0)[k];
-    const ConicInput in{pts->x.data(), off, w, nullptr, u0 ? u0buf : nullptr, 1.0};
-    const ConicOutput out{rec, ints, resid.data(), nullptr};
+    int M = 0;
+    for (int a = 0; a < N; ++a) M += w[a] > 0;
+    if (M <= 5) return false;
+    ws.reserve<Conic>(M);
+    double* xn = ws.x.data();
+    double* wc = ws.w.data();
+    double sw = 0.0, sx = 0.0, sy = 0.0;
+    for (int a = 0, k = 0; a < N; ++a) {
+      if (!(w[a] > 0)) continue;
+      const double X = pts->x[static_cast<std::size_t>(2 * a)], Y = pts->x[static_cast<std::size_t>(2 * a + 1)];
+      xn[2 * k] = X; xn[2 * k + 1] = Y; wc[k++] = w[a];
+      sw += w[a]; sx += w[a] * X; sy += w[a] * Y;
+    }
+    double ccx, ccy, rms;
+    conic_normalization(xn, wc, M, sw, sx, sy, ccx, ccy, rms, false);
+    if (!(rms > 0) || !std::isfinite(rms)) return false;
+    const double ir = 1.0 / rms;
+    for (int k = 0; k < M; ++k) { xn[2 * k] = (xn[2 * k] - ccx) * ir; xn[2 * k + 1] = (xn[2 * k + 1] - ccy) * ir; }
+    Problem<Conic> p;
+    p.model.f0 = 1.0;
+    p.N = M; p.x = xn; p.w = wc;
+    p.prepare_lazy(ws);
+    const Mat<6> kmat = conic_similarity_matrix(ccx, ccy, rms, 1.0);
+    Mat<6> metric;
+    if (metric_aware(method)) {
+      metric = matmul<6>(transpose<6>(kmat), kmat);
+      p.metric = &metric;
+    }
     Options opt;
     opt.tol = tol;
     opt.max_iter = max_iter;
     opt.safeguard = false;
-    fit_one_conic(0, in, out, method, opt, ws);
-    if (ints[I_STATUS] >= TOO_FEW_POINTS) return false;
-    for (int k = 0; k < 6; ++k) u[k] = rec[R_U + k];
-    if (!all_finite<6>(u)) return false;
-    for (int a = 0; a < N; ++a) {
-      const double r = resid[static_cast<std::size_t>(a)];
-      d2[a] = r == r ? r * r : kInf;
+    Vec<6> u0n;
+    if (u0) {
+      u0n = *u0;
+      if (!geomfit::solve<6>(kmat, u0n) || !normalize<6>(u0n)) return false;
+      opt.u0 = u0n.data();
+      opt.init = Init::Given;
     }
+    const Output<6> res = run_method<Conic>(method, p, opt);
+    if (res.status >= TOO_FEW_POINTS || !all_finite<6>(res.u)) return false;
+    u = conic_to_user(res.u, ccx, ccy, rms, 1.0);
+    if (!normalize<6>(u) || !all_finite<6>(u)) return false;
+    const double* cl[2] = {pts->cols[0].data(), pts->cols[1].data()};
+    dist2_cols(u, cl, N, d2);
     return true;
   }
 
