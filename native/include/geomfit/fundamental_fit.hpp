@@ -291,9 +291,14 @@ inline void fit_one_fundamental(std::int64_t i, const FundInput& in, const FundO
   FundOptions fo = fo_in;
   Vec<9> u0n;
   if (in.u0) {  // the start value in normalized coordinates: u' ∝ K^{-1} u0
-    for (int q = 0; q < 9; ++q) u0n[q] = in.u0[9 * i + q];
-    if (!solve<9>(kmat, u0n)) u0n.fill(kNaN);
-    normalize<9>(u0n);
+    Vec<9> u0u;
+    for (int q = 0; q < 9; ++q) u0u[q] = in.u0[9 * i + q];
+    u0n = fundamental_from_user(u0u, c, r_eff, f0u);  // (H1^-T F H2^-1: exact at any scale)
+    if (!normalize<9>(u0n) || !all_finite<9>(u0n)) {
+      u0n = u0u;
+      if (!solve<9>(kmat, u0n)) u0n.fill(kNaN);
+      normalize<9>(u0n);
+    }
     fo.base.u0 = u0n.data();
     fo.base.init = Init::Given;
   }

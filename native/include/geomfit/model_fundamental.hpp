@@ -156,6 +156,38 @@ inline Vec<9> fundamental_to_user(const Vec<9>& un, const double c[4], double rm
   return u;
 }
 
+// The inverse map of fundamental_to_user: u' ∝ H1^-T F H2^-1 (not normalized) from the user's
+// u, formed from the inverses H_i^-1 = [[1/d, 0, -a/(d g)], [0, 1/d, -b/(d g)], [0, 0, 1/g]]
+// directly: at extreme scales (entries of K spanning 1e-100 .. 1) Gaussian elimination on
+// K loses the small entries of u (an EFNS start at data scale 1e50 then converged elsewhere)
+inline Vec<9> fundamental_from_user(const Vec<9>& u, const double c[4], double rms, double f0u) {
+  double hi[2][9];
+  for (int im = 0; im < 2; ++im) {
+    const double ai = -c[2 * im] / f0u, bi = -c[2 * im + 1] / f0u, gi = rms / f0u;
+    double big = std::max({1.0, std::fabs(ai), std::fabs(bi), std::fabs(gi)});
+    if (!std::isfinite(big)) big = 1.0;
+    const double d = 1.0 / big, a = ai / big, b = bi / big, g = gi / big;
+    const double h[9] = {1.0 / d, 0.0, -a / (d * g), 0.0, 1.0 / d, -b / (d * g), 0.0, 0.0, 1.0 / g};
+    for (int k = 0; k < 9; ++k) hi[im][k] = h[k];
+  }
+  // G = F Hinv2, then u' = Hinv1^T G
+  double gm[9];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double acc = 0.0;
+      for (int k = 0; k < 3; ++k) acc += u[3 * i + k] * hi[1][3 * k + j];
+      gm[3 * i + j] = acc;
+    }
+  Vec<9> out;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double acc = 0.0;
+      for (int k = 0; k < 3; ++k) acc += hi[0][3 * k + i] * gm[3 * k + j];
+      out[3 * i + j] = acc;
+    }
+  return out;
+}
+
 // the linear map K (row-major) with u ∝ K u'
 inline Mat<9> fundamental_similarity_matrix(const double c[4], double rms, double f0u) {
   Mat<9> k;

@@ -515,27 +515,31 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
             np.isfinite(f.u), f.u, u0
         )
 
+    # the final fits: on the packed inliers (_compact_refit), or for the fundamental matrix
+    # after the native loop on all points with weight 0 outside (the kernel's residuals are
+    # those of every point: the same fit, without the NumPy residual pass)
+    refit_fn = _weighted_refit if use_native and kind == 0 else _compact_refit
     if influence:
         # inliers and weights settled by _bounded_influence: one final fit, no update
         method = fin_m if refit else lo_m
         wts = np.where(masks, np.where(wts > 0, wts, 1.0), 0.0)
         u0f = np.where(np.isfinite(start_u).all(axis=-1)[:, None], start_u, u0)
-        final = _compact_refit(est, xf, masks, method, u0f, weights=wts)
+        final = refit_fn(est, xf, masks, method, u0f, weights=wts)
     # (a) settle the inlier set with the cheap LO method (rounds of refit + update)
     elif refit and final_rounds > 2:
         for _ in range(final_rounds - 2):
-            f = _compact_refit(est, xf, masks, lo_m, u0)
+            f = refit_fn(est, xf, masks, lo_m, u0)
             masks, changed, _ = update(f, masks)
             if not np.any(changed):
                 break
     # (b) the final method; inliers recomputed and the fit repeated once if they changed
     if not influence:
         method = fin_m if refit else lo_m
-        final = _compact_refit(est, xf, masks, method, u0)
+        final = refit_fn(est, xf, masks, method, u0)
     if not influence and refit and final_rounds >= 2:
         masks, changed, u02 = update(final, masks)
         if np.any(changed):
-            final = _compact_refit(est, xf, masks, method, u02)
+            final = refit_fn(est, xf, masks, method, u02)
     ok = np.asarray(final.ok)
     fst = np.asarray(final.status).reshape(p)
     degenerate_fit = found & ~ok & (fst == int(Status.DEGENERATE))
@@ -677,6 +681,15 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
         else:
             extra[key] = val
     return replace(f, residuals=res, _extra=extra)
+
+
+def _weighted_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.ndarray, weights=None):
+    """:func:`_compact_refit` as one weighted fit of all ``N`` points (weight 0 outside
+    ``masks``; non-finite points then do not count): for a model whose fit has no per-point
+    extras and a native kernel that returns the residuals of every point (the fundamental
+    matrix)."""
+    w = masks.astype(float) if weights is None else np.where(masks, weights, 0.0)
+    return est.refit(x, w, method, u0=u0)
 
 
 def _reshape_fit(f, bshape: tuple[int, ...]):

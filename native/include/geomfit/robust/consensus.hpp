@@ -319,31 +319,31 @@ template <class M> class Consensus {
     }
   }
 
-  // leverages h_a (robust/estimators.py leverages) of every point under u fitted to `mask`
+  // leverages h_a (robust/estimators.py leverages) of every point under u fitted to `mask`:
+  // h_a = W_a (P xi_a)^T V (P xi_a), V = (P S P)^-_dof with S = sum_mask W xi xi^T, i.e.
+  // h_a = W_a xi_a^T (P V P) xi_a (P symmetric), one n x n form per point
   void leverages(const Vec<n>& u, const std::vector<unsigned char>& mask, std::vector<double>& h) {
     const Mat<n> P = M::projector(u);
     const std::size_t N = static_cast<std::size_t>(N_);
-    pxi_.resize(N * n);
+    xis_.resize(N * n);
     wgt_.resize(N);
-    Mat<n> A = zeros<n>();
-    double xi[n], tu[M::tu_dim];
+    Mat<n> S = zeros<n>();
+    double tu[M::tu_dim];
     for (int a = 0; a < N_; ++a) {
+      double* xi = xis_.data() + static_cast<std::size_t>(a) * n;
       m_.xi_tu(a, u, xi, tu);
       double q = 0.0;
       for (int k = 0; k < M::tu_dim; ++k) q += tu[k] * tu[k];
       const double W = q > 0 ? 1.0 / q : 0.0;
-      double* px = pxi_.data() + static_cast<std::size_t>(a) * n;
-      for (int i = 0; i < n; ++i) {
-        double acc = 0.0;
-        for (int j = 0; j < n; ++j) acc += P[i * n + j] * xi[j];
-        px[i] = acc;
-      }
       wgt_[static_cast<std::size_t>(a)] = W;
       if (!mask[static_cast<std::size_t>(a)]) continue;
-      for (int i = 0; i < n; ++i)
-        for (int j = i; j < n; ++j) A[i * n + j] += W * px[i] * px[j];
+      for (int i = 0; i < n; ++i) {
+        const double wi = W * xi[i];
+        for (int j = i; j < n; ++j) S[i * n + j] += wi * xi[j];
+      }
     }
-    mirror_upper<n>(A);
+    mirror_upper<n>(S);
+    const Mat<n> A = matmul<n>(P, matmul<n>(S, P));
     double sc[n];
     for (int i = 0; i < n; ++i) sc[i] = std::sqrt(std::max(A[i * n + i], 1e-300));
     Mat<n> As;
@@ -358,18 +358,19 @@ template <class M> class Consensus {
         for (int j = 0; j < n; ++j) V[i * n + j] += vec[i * n + t] * inv * vec[j * n + t];
     }
     for (int i = 0; i < n; ++i) for (int j = 0; j < n; ++j) V[i * n + j] /= sc[i] * sc[j];
+    const Mat<n> B = matmul<n>(P, matmul<n>(V, P));
     for (int a = 0; a < N_; ++a) {
-      const double* px = pxi_.data() + static_cast<std::size_t>(a) * n;
+      const double* xi = xis_.data() + static_cast<std::size_t>(a) * n;
       double acc = 0.0;
       for (int i = 0; i < n; ++i) {
-        double r = 0.0;
-        for (int j = 0; j < n; ++j) r += V[i * n + j] * px[j];
-        acc += px[i] * r;
+        double r = 0.5 * B[i * n + i] * xi[i];
+        for (int j = i + 1; j < n; ++j) r += B[i * n + j] * xi[j];
+        acc += xi[i] * r;
       }
-      h[static_cast<std::size_t>(a)] = wgt_[static_cast<std::size_t>(a)] * acc;
+      h[static_cast<std::size_t>(a)] = 2.0 * wgt_[static_cast<std::size_t>(a)] * acc;
     }
   }
-  std::vector<double> pxi_, wgt_, h_;
+  std::vector<double> xis_, wgt_, h_;
 
   // step 6 of robust/_core.py ransac with an influence bound: _bounded_influence
   void bounded_influence(Result<n>& res) {

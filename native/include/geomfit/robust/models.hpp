@@ -99,8 +99,8 @@ struct FundRobust {
     fo.base.safeguard = false;
     Vec<9> u0n;
     if (u0) {
-      u0n = *u0;
-      if (!geomfit::solve<9>(fundamental_similarity_matrix(cc, rms, 1.0), u0n) || !normalize<9>(u0n)) return false;
+      u0n = fundamental_from_user(*u0, cc, rms, 1.0);
+      if (!normalize<9>(u0n) || !all_finite<9>(u0n)) return false;
       fo.base.u0 = u0n.data();
       fo.base.init = Init::Given;
     }
