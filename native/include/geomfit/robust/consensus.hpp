@@ -171,9 +171,14 @@ template <class M> class Consensus {
       order.resize(static_cast<std::size_t>(C));
       std::iota(order.begin(), order.end(), 0);
       int keep = C;
+      const bool msac = o_.scoring == SC_MSAC;
       if (pre && C > o_.preempt_keep) {
         closs.resize(static_cast<std::size_t>(C));
         for (int c = 0; c < C; ++c) {
+          if (msac) {
+            closs[static_cast<std::size_t>(c)] = M::msac_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, ts2_, kInf);
+            continue;
+          }
           M::dist2_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, pre_d2_.data());
           closs[static_cast<std::size_t>(c)] = loss(pre_d2_.data(), npre_);
         }
@@ -186,11 +191,17 @@ template <class M> class Consensus {
       double lj = kInf;
       for (int q = 0; q < keep; ++q) {
         const int c = order[static_cast<std::size_t>(q)];
-        M::dist2_cols(cand[static_cast<std::size_t>(c)], cols_, N_, d2_.data());
-        const double l = loss(d2_.data(), N_);
+        double l;
+        if (msac) {  // (a partial sum above the batch's best: that candidate cannot win)
+          l = M::msac_cols(cand[static_cast<std::size_t>(c)], cols_, N_, ts2_, j < 0 ? kInf : lj);
+        } else {
+          M::dist2_cols(cand[static_cast<std::size_t>(c)], cols_, N_, d2_.data());
+          l = loss(d2_.data(), N_);
+        }
         if (j < 0 || less(l, lj)) { j = c; lj = l; }
       }
       M::dist2_cols(cand[static_cast<std::size_t>(j)], cols_, N_, d2_.data());
+      if (msac) lj = loss(d2_.data(), N_);  // (the same sum as the other losses, in one order)
       const bool better = lj < best_loss;
       bool cand_lo = false;
       if (o_.lo && have_best && !better)

@@ -137,7 +137,9 @@ inline bool collinear(const double* p, int s) {
         const double acx = (p[2 * k] - p[2 * i]) * ie, acy = (p[2 * k + 1] - p[2 * i + 1]) * ie;
         const double bcx = acx - abx, bcy = acy - aby;
         const double cross = std::fabs(abx * acy - aby * acx);
-        const double lab = std::hypot(abx, aby), lac = std::hypot(acx, acy), lbc = std::hypot(bcx, bcy);
+        // (coordinates divided by the extent: the squares neither overflow nor underflow)
+        const double lab = std::sqrt(abx * abx + aby * aby), lac = std::sqrt(acx * acx + acy * acy),
+                     lbc = std::sqrt(bcx * bcx + bcy * bcy);
         const double longest = std::max(std::max(lab * lac, lab * lbc), lac * lbc);
         if (cross <= kCollinearSin * longest) return true;
       }

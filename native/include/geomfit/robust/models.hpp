@@ -64,6 +64,36 @@ struct FundRobust {
     }
   }
 
+  // MSAC loss sum_a min(d2_a, ts2) on the points [0, m) of the columns, stopped (returning
+  // a value >= bound) once the partial sum exceeds `bound`: the candidate cannot win
+  static double msac_cols(const Vec<9>& u, const double* const* cl, int m, double ts2, double bound) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    const double* Xp = cl[2];
+    const double* Yp = cl[3];
+    double acc = 0.0;
+    for (int a0 = 0; a0 < m; a0 += 32) {
+      const int a1 = std::min(m, a0 + 32);
+      double part = 0.0;
+      for (int a = a0; a < a1; ++a) {
+        const double l0 = u[0] * Xp[a] + u[1] * Yp[a] + u[2];
+        const double l1 = u[3] * Xp[a] + u[4] * Yp[a] + u[5];
+        const double l2 = u[6] * Xp[a] + u[7] * Yp[a] + u[8];
+        const double m0 = u[0] * X[a] + u[3] * Y[a] + u[6];
+        const double m1 = u[1] * X[a] + u[4] * Y[a] + u[7];
+        const double r = X[a] * l0 + Y[a] * l1 + l2;
+        const double q = l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1;
+        // min(r^2 / q, ts2) without the division where the point is outside (q = 0: r = 0
+        // gives 0, else ts2; NaN: ts2, as inf would)
+        const double r2 = r * r, lim = ts2 * q;
+        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
+      }
+      acc += part;
+      if (acc > bound) return acc;
+    }
+    return acc;
+  }
+
   // the refit of the points with weights w > 0 by the fundamental method `method`
   // (FundMethodId) from u0, as MinimalSolverEstimator.refit_u does it: those points packed and
   // similarity-normalized, the method, unconstrained methods followed by the SVD rank-2
@@ -164,6 +194,26 @@ struct ConicRobust {
       const double v = r * r / q;
       out[a] = q > 0 ? (v == v ? v : kInf) : (r == 0 ? 0.0 : kInf);
     }
+  }
+
+  static double msac_cols(const Vec<6>& u, const double* const* cl, int m, double ts2, double bound) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    double acc = 0.0;
+    for (int a0 = 0; a0 < m; a0 += 32) {
+      const int a1 = std::min(m, a0 + 32);
+      double part = 0.0;
+      for (int a = a0; a < a1; ++a) {
+        const double g0 = X[a] * u[0] + Y[a] * u[1] + u[3], g1 = X[a] * u[1] + Y[a] * u[2] + u[4];
+        const double q = 4 * (g0 * g0 + g1 * g1);
+        const double r = X[a] * (g0 + u[3]) + Y[a] * (g1 + u[4]) + u[5];
+        const double r2 = r * r, lim = ts2 * q;
+        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
+      }
+      acc += part;
+      if (acc > bound) return acc;
+    }
+    return acc;
   }
 
   // the refit of the points with weights w > 0 by the conic method `method` (MethodId), as
