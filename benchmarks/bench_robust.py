@@ -1,7 +1,8 @@
 """Robust fundamental matrix: geomfit beside OpenCV and PoseLib (issue 6).
 
 Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outliers 0.3 0.5]
-                                        [--threshold 3] [--no-synthetic] [--no-real]
+                                        [--threshold 3] [--numpy-loop] [--repeats 3]
+                                        [--no-synthetic] [--no-real] [--no-conic]
 
 1. Synthetic: the two-planes scene of Kanatani & Sugaya (2007) (geomfit.synth.two_planes_scene, grid chosen
    to give N correspondences, 600 x 600 images, f = 1200 px), Gaussian noise sigma = 1 px on
@@ -12,11 +13,19 @@ Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outl
    Thresholds: geomfit and PoseLib threshold the Sampson distance (t = 3 sigma);
    OpenCV FM_RANSAC thresholds the larger of the two point-to-epipolar-line distances,
    about sqrt(2) times the Sampson distance, so it gets sqrt(2) t; the USAC variants get t.
+   Every estimator: confidence 0.99, at most 10,000 iterations.  geomfit runs its native
+   consensus loop (the default, ``backend="auto"``); ``--numpy-loop`` adds the Python loop
+   (``backend="numpy"``).  The estimators are called in turn on each data set (``--repeats``
+   calls each, the fastest kept), so a load change on a shared machine hits all alike; the
+   table gives the median over the data sets and the ratio to USAC_MAGSAC's.
 2. Real: the kusvod2 pairs (../shared/data/kusvod2) whose tentative matches agree with the
    clicked validation points (see its README).  Each estimator runs on the tentative
    matches; the score is the RMS symmetric epipolar distance of the clicked validation
    correspondences, sqrt(mean_a (d(x2_a, F x1_a)^2 + d(x1_a, F^T x2_a)^2) / 2) (pixels).
    Thresholds t = 1 and 2 px (Sampson) for geomfit, PoseLib and USAC, sqrt(2) t for FM_RANSAC.
+3. Conic: ``ransac_conic`` on 200 points (80 on an ellipse of semi-axes 200 x 100 px,
+   sigma 0.5 px, 120 uniform clutter points: 60%), threshold 1.5 px; the time per call of
+   the native and the Python loop (median over the data sets) and the recall / precision.
 """
 
 from __future__ import annotations
@@ -99,7 +108,9 @@ def peers(threshold: float):
         import poselib
 
         def pl(x1, x2):
-            f, _ = poselib.estimate_fundamental(x1, x2, {"max_epipolar_error": threshold}, {})
+            f, _ = poselib.estimate_fundamental(
+                x1, x2, {"max_epipolar_error": threshold, "max_iterations": 10000,
+                         "success_prob": 0.99}, {})
             return f
 
         out["poselib estimate_fundamental"] = pl
@@ -108,18 +119,30 @@ def peers(threshold: float):
     return out
 
 
-def geomfit_runner(threshold: float, method: str | None = None):
+def geomfit_runner(threshold: float, method: str | None = None, backend: str = "auto"):
     def run(x1, x2, seed=0):
-        r = geomfit.ransac_fundamental(x1, x2, threshold=threshold, rng=seed, method=method)
+        r = geomfit.ransac_fundamental(x1, x2, threshold=threshold, rng=seed, method=method,
+                                       backend=backend)
         return r
 
     return run
 
 
+def _timed(fn, repeats: int):
+    """``(result, seconds)``: the fastest of ``repeats`` calls."""
+    best, out = np.inf, None
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
 # --- synthetic -------------------------------------------------------------------------------------
 
 
-def synthetic(sizes, outliers, trials: int, threshold: float) -> list[str]:
+def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool = False,
+              repeats: int = 3) -> list[str]:
     from geomfit.synth.scenes import two_planes_scene
 
     model = FundamentalModel()
@@ -127,11 +150,14 @@ def synthetic(sizes, outliers, trials: int, threshold: float) -> list[str]:
         "## Synthetic: two-planes scene, sigma = 1 px, "
         f"threshold {threshold:g} px (Sampson), {trials} trials",
         "",
-        "| N | outliers | method | time / call (ms, median) | RMS D | D / KCR | recall | precision |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| N | outliers | method | time / call (ms, median) | time / USAC_MAGSAC | RMS D | D / KCR "
+        "| recall | precision |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     ours = {"geomfit ransac_fundamental (efns)": geomfit_runner(threshold),
             "geomfit ransac_fundamental (direct)": geomfit_runner(threshold, "direct")}
+    if numpy_loop:
+        ours["geomfit ransac_fundamental (efns, numpy loop)"] = geomfit_runner(threshold, backend="numpy")
     others = peers(threshold)
     for n in sizes:
         sc = two_planes_scene(GRIDS[n])
@@ -147,44 +173,83 @@ def synthetic(sizes, outliers, trials: int, threshold: float) -> list[str]:
                 d = sc.data + rng.standard_normal(sc.data.shape)
                 d[out] = rng.uniform(0, 600, (n_out, 4))
                 datas.append(d)
-            rows = []
-            for name, fn in ours.items():
-                us, ts, tp, fp, fn_ = [], [], 0, 0, 0
-                for k, d in enumerate(datas):
-                    x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
-                    t0 = time.perf_counter()
-                    r = fn(x1, x2, seed=k)
-                    ts.append(time.perf_counter() - t0)
-                    us.append(r.u)
-                    tp += np.sum(r.inliers & truth)
-                    fp += np.sum(r.inliers & ~truth)
-                    fn_ += np.sum(~r.inliers & truth)
-                dd, _ = geomfit.rms_bias(np.array(us), sc.u, model)
-                rows.append((name, np.median(ts), dd, tp / (tp + fn_), tp / max(tp + fp, 1)))
-            for name, fn in others.items():
-                us, ts = [], []
-                for d in datas:
-                    x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
-                    t0 = time.perf_counter()
-                    f = fn(x1, x2)
-                    ts.append(time.perf_counter() - t0)
-                    us.append(np.full(9, np.nan) if f is None else fundamental_from_opencv(f, model.f0))
-                dd, _ = geomfit.rms_bias(np.array(us), sc.u, model)
-                rows.append((name, np.median(ts), dd, np.nan, np.nan))
-            for name, t, dd, rec, prec in rows:
-                rs = "" if np.isnan(rec) else f"{rec:.4f}"
-                ps = "" if np.isnan(prec) else f"{prec:.4f}"
+            names = list(ours) + list(others)
+            us = {m: [] for m in names}
+            ts = {m: [] for m in names}
+            tp = {m: 0 for m in ours}
+            fp = {m: 0 for m in ours}
+            fn_ = {m: 0 for m in ours}
+            w1, w2 = np.ascontiguousarray(datas[0][:, :2]), np.ascontiguousarray(datas[0][:, 2:])
+            for fn in ours.values():  # (warm-up: imports, first-call costs)
+                fn(w1, w2, seed=0)
+            for fn in others.values():
+                fn(w1, w2)
+            for k, d in enumerate(datas):  # (every estimator in turn on each data set)
+                x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
+                for name, fn in ours.items():
+                    r, t = _timed(lambda: fn(x1, x2, seed=k), repeats)
+                    ts[name].append(t)
+                    us[name].append(r.u)
+                    tp[name] += np.sum(r.inliers & truth)
+                    fp[name] += np.sum(r.inliers & ~truth)
+                    fn_[name] += np.sum(~r.inliers & truth)
+                for name, fn in others.items():
+                    f, t = _timed(lambda: fn(x1, x2), repeats)
+                    ts[name].append(t)
+                    us[name].append(np.full(9, np.nan) if f is None else fundamental_from_opencv(f, model.f0))
+            ref = np.median(ts["opencv USAC_MAGSAC"]) if "opencv USAC_MAGSAC" in ts else np.nan
+            for name in names:
+                dd, _ = geomfit.rms_bias(np.array(us[name]), sc.u, model)
+                t = np.median(ts[name])
+                rs = f"{tp[name] / (tp[name] + fn_[name]):.4f}" if name in ours else ""
+                ps = f"{tp[name] / max(tp[name] + fp[name], 1):.4f}" if name in ours else ""
                 lines.append(
-                    f"| {n} | {eps:.0%} | {name} | {1e3 * t:.1f} | {dd:.5f} | {dd / kcr:.3f} | {rs} | {ps} |"
+                    f"| {n} | {eps:.0%} | {name} | {1e3 * t:.2f} | {t / ref:.2f} | {dd:.5f} "
+                    f"| {dd / kcr:.3f} | {rs} | {ps} |"
                 )
-            lines.append(f"| {n} | {eps:.0%} | KCR bound (inliers) | | {kcr:.5f} | 1.000 | | |")
+            lines.append(f"| {n} | {eps:.0%} | KCR bound (inliers) | | | {kcr:.5f} | 1.000 | | |")
+    return lines
+
+
+# --- conic -----------------------------------------------------------------------------------------
+
+
+def conic(trials: int, repeats: int = 3) -> list[str]:
+    lines = [
+        "## ransac_conic: 200 points, 60% clutter, sigma 0.5 px, threshold 1.5 px, "
+        f"{trials} data sets",
+        "",
+        "| loop | time / call (ms, median) | recall | precision |",
+        "| --- | --- | --- | --- |",
+    ]
+    ts = {"native": [], "numpy": []}
+    tp = {"native": 0, "numpy": 0}
+    fp = {"native": 0, "numpy": 0}
+    n_in = 0
+    geomfit.ransac_conic(np.random.default_rng(0).uniform(0, 600, (200, 2)), threshold=1.5, rng=0)
+    for k in range(trials):
+        rng = np.random.default_rng(2000 + k)
+        t = rng.uniform(0, 2 * np.pi, 80)
+        arc = np.stack([300 + 200 * np.cos(t), 250 + 100 * np.sin(t)], -1)
+        pts = np.concatenate([arc + 0.5 * rng.standard_normal(arc.shape),
+                              rng.uniform([50, 100], [550, 400], (120, 2))])
+        truth = np.r_[np.ones(80, bool), np.zeros(120, bool)]
+        n_in += 80
+        for b in ts:
+            r, dt = _timed(lambda: geomfit.ransac_conic(pts, threshold=1.5, rng=k, backend=b), repeats)
+            ts[b].append(dt)
+            tp[b] += int(np.sum(r.inliers & truth))
+            fp[b] += int(np.sum(r.inliers & ~truth))
+    for b in ts:
+        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | "
+                     f"{tp[b] / max(tp[b] + fp[b], 1):.4f} |")
     return lines
 
 
 # --- real data -----------------------------------------------------------------------------------
 
 
-def real(root: Path, threshold: float = 1.0) -> list[str]:
+def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False) -> list[str]:
     lines = [
         "## kusvod2: RMS symmetric epipolar distance of the clicked validation points (px), "
         f"threshold {threshold:g} px",
@@ -193,7 +258,7 @@ def real(root: Path, threshold: float = 1.0) -> list[str]:
     if not root.is_dir():
         return lines + [f"(data absent: {root})"]
     others = peers(threshold)
-    names = ["geomfit (efns)"] + list(others)
+    names = ["geomfit (efns)"] + (["geomfit (efns, numpy loop)"] if numpy_loop else []) + list(others)
     lines += [
         "| pair | matches | geomfit inliers | " + " | ".join(names) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in names) + " |",
@@ -207,6 +272,9 @@ def real(root: Path, threshold: float = 1.0) -> list[str]:
         x1, x2, v1, v2 = pair
         r = ours(x1, x2, seed=0)
         vals = [sym_epipolar_rms(r.fit.F if bool(r.ok) else None, v1, v2)]
+        if numpy_loop:
+            rn = geomfit_runner(threshold, backend="numpy")(x1, x2, seed=0)
+            vals.append(sym_epipolar_rms(rn.fit.F if bool(rn.ok) else None, v1, v2))
         for fn in others.values():
             try:
                 vals.append(sym_epipolar_rms(fn(x1, x2), v1, v2))
@@ -231,15 +299,21 @@ def main(argv=None) -> int:
     ap.add_argument("--threshold", type=float, default=3.0, help="synthetic threshold (px, Sampson)")
     ap.add_argument("--real-threshold", type=float, nargs="+", default=[1.0, 2.0])
     ap.add_argument("--data", type=Path, default=DEFAULT_KUSVOD)
+    ap.add_argument("--numpy-loop", action="store_true", help="add geomfit's Python consensus loop")
+    ap.add_argument("--repeats", type=int, default=3, help="calls per estimator and data set (fastest kept)")
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--no-conic", action="store_true")
     args = ap.parse_args(argv)
     out = []
     if not args.no_synthetic:
-        out += synthetic(args.sizes, args.outliers, args.trials, args.threshold) + [""]
+        out += synthetic(args.sizes, args.outliers, args.trials, args.threshold, args.numpy_loop,
+                         args.repeats) + [""]
+    if not args.no_conic:
+        out += conic(args.trials, args.repeats) + [""]
     if not args.no_real:
         for t in args.real_threshold:
-            out += real(args.data, t) + [""]
+            out += real(args.data, t, args.numpy_loop) + [""]
     print("\n".join(out))
     return 0
 

@@ -494,7 +494,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         if c.reason == "too_few_points" and fidx.size < npts:
             notes[i] += f" ({npts - fidx.size} of the {npts} are NaN or infinite)"
 
-    found = np.isin(reasons, ("converged", "max_trials"))
+    found = _among(reasons, ("converged", "max_trials"))
     fin_all = np.isfinite(xf).all(axis=-1)
     u0 = np.where(np.isfinite(model_u), model_u, 1.0 / math.sqrt(n))
     leverage, final_rounds, refit = bool(o.leverage), int(o.final_rounds), bool(o.refit)
@@ -548,7 +548,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
                     f"{Status(int(fst[i])).describe()} (see the final fit's message)")
     status = np.array(final.status).copy()
-    status[np.isin(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
+    status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
     status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
     final = _mark_failed(final, status)
 
@@ -579,9 +579,17 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     )
 
 
+def _among(reasons: np.ndarray, names: tuple) -> np.ndarray:
+    """(P,) bool: the stop reasons (object array) that are among ``names`` (np.isin on
+    object arrays costs tens of microseconds)."""
+    return np.fromiter((r in names for r in reasons), dtype=bool, count=reasons.size)
+
+
 def _mark_failed(f, status: np.ndarray):
     """``f`` (flat batch) with ``status``; the outputs of the problems it marks failed
     (that the fit itself did not) set to NaN."""
+    if np.array_equal(status, f.status):
+        return f
     newly = (status >= int(Status.TOO_FEW_POINTS)) & ~(np.asarray(f.status) >= int(Status.TOO_FEW_POINTS))
     if not newly.any():
         return replace(f, status=status)
