@@ -115,10 +115,10 @@ def test_same_result_for_any_thread_count_and_repeat():
         assert np.array_equal(r.model_u, runs[0].model_u)
         assert np.array_equal(r.u, runs[0].u)
     assert np.all(runs[0].ok)
-    # a generator seeded alike gives the same result as the integer seed
-    again = geomfit.ransac_fundamental(ds[..., :2], ds[..., 2:], threshold=3.0,
-                                       rng=np.random.default_rng(5), backend="native")
-    assert np.array_equal(again.u, runs[0].u)
+    # generators seeded alike give the same result (the seed is drawn from them)
+    g = [geomfit.ransac_fundamental(ds[..., :2], ds[..., 2:], threshold=3.0,
+                                    rng=np.random.default_rng(5), backend="native") for _ in range(2)]
+    assert np.array_equal(g[0].u, g[1].u) and np.array_equal(g[0].inliers, g[1].inliers)
     pts, _ = _arc()
     c = [geomfit.ransac_conic(np.stack([pts, pts[::-1]]), threshold=1.0, rng=9, backend="native",
                               n_threads=t) for t in (1, 2)]

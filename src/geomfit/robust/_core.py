@@ -443,7 +443,6 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     est = estimator_for(model)
     o = resolve(est.options, from_keywords(options, kwargs), est.model)
     t = float(o.threshold)
-    gen = np.random.default_rng(o.rng)
     gmodel = est.model
     d = gmodel.point_dim
     x = np.asarray(data, dtype=float)
@@ -470,14 +469,17 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
 
     kind, why = _native_loop.native_plan(est, o, backend)
     use_native = _native_loop.check_backend(backend, kind, why)
+    # the finite points of each problem (P, N): all of them in the common case (one test)
+    fin_all = np.ones((p, npts), bool) if np.isfinite(xf).all() else np.isfinite(xf).all(axis=-1)
     if use_native:
         masks, w_n, model_u, start_u, n_trials, n_cand, lnfa, reasons, notes = (
-            _native_loop.native_consensus(kind, est, xf, o, gen, nthr))
+            _native_loop.native_consensus(kind, est, xf, fin_all, o, nthr))
         if influence:
             wts = w_n
-        fin_count = np.isfinite(xf).all(axis=-1).sum(axis=-1)
+        fin_count = fin_all.sum(axis=-1)
         for i in np.flatnonzero((reasons == "too_few_points") & (fin_count < npts)):
             notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+    gen = None if use_native else np.random.default_rng(o.rng)
     for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)
         fidx = np.flatnonzero(fin)
@@ -495,7 +497,6 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
             notes[i] += f" ({npts - fidx.size} of the {npts} are NaN or infinite)"
 
     found = _among(reasons, ("converged", "max_trials"))
-    fin_all = np.isfinite(xf).all(axis=-1)
     u0 = np.where(np.isfinite(model_u), model_u, 1.0 / math.sqrt(n))
     leverage, final_rounds, refit = bool(o.leverage), int(o.final_rounds), bool(o.refit)
     fin_m, lo_m = o.final_method, o.lo_method

@@ -99,8 +99,17 @@ def _pack(kind: int, o: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
     return pf, pi
 
 
-def native_consensus(kind: int, est, xf: np.ndarray, o: RobustOptions, gen, n_threads: int):
-    """The consensus of every problem of the flat batch ``xf`` (P, N, d) on the native loop.
+def _seed(rng) -> int:
+    """The loop's 64-bit seed: a non-negative integer ``rng`` itself, else one draw from
+    ``numpy.random.default_rng(rng)`` (a Generator passed in is advanced by that draw)."""
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and 0 <= int(rng) < 2**64:
+        return int(rng)
+    return int(np.random.default_rng(rng).integers(0, 2**63))
+
+
+def native_consensus(kind: int, est, xf: np.ndarray, fin: np.ndarray, o: RobustOptions, n_threads: int):
+    """The consensus of every problem of the flat batch ``xf`` (P, N, d) (``fin`` (P, N):
+    its finite points) on the native loop.
 
     Returns the per-problem arrays of :func:`geomfit.robust.ransac`'s Python loop: masks
     (P, N), weights (P, N) or None, model_u (P, n), start_u (P, n), n_trials, n_cand,
@@ -108,20 +117,20 @@ def native_consensus(kind: int, est, xf: np.ndarray, o: RobustOptions, gen, n_th
     """
     p, npts, d = xf.shape
     n = est.model.n
-    fin = np.isfinite(xf).all(axis=-1)
+    allfin = bool(fin.all())
     counts = fin.sum(axis=-1)
     offsets = np.zeros(p + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
-    xs = np.ascontiguousarray(xf[fin] if not fin.all() else xf.reshape(-1, d))
+    xs = np.ascontiguousarray(xf.reshape(-1, d) if allfin else xf[fin])
     pf, pi = _pack(kind, o)
-    seed = int(gen.integers(0, 2**63))
+    seed = _seed(o.rng)
     solver = int(est.sample_size) if kind == 0 else 5
     ints, dbl, mask, wts = _native.core().robust_consensus(
         kind, xs, offsets, pf, pi, seed, float(est.model.f0), solver, int(n_threads))
     masks = np.zeros((p, npts), dtype=bool)
     influence = math.isfinite(float(o.influence))
     weights = np.zeros((p, npts)) if influence else None
-    if fin.all():
+    if allfin:
         masks[:] = mask.reshape(p, npts)
         if influence:
             weights[:] = wts.reshape(p, npts)

@@ -26,36 +26,42 @@ constexpr double kPivotRtol = 1e-10;
 
 // Null space of an R x C system (R < C) by Gauss-Jordan elimination with full pivoting
 // (solvers/fundamental7.py _null_space_7x9): the C - R null vectors (rows of `z`,
-// unit-free), false where a pivot falls below kPivotRtol times the first.
+// unit-free), false where a pivot falls below kPivotRtol times the first.  Rows are swapped,
+// columns only renamed (piv[k]: the pivot column of row k).
 template <int R, int C> inline bool null_space(double (&a)[R][C], double (&z)[C - R][C]) {
-  int perm[C];
-  for (int j = 0; j < C; ++j) perm[j] = j;
+  bool used[C] = {};
+  int piv[R];
   double piv0 = 0.0;
   for (int k = 0; k < R; ++k) {
-    int bi = k, bj = k;
+    int bi = k, bj = 0;
     double big = -1.0;
     for (int i = k; i < R; ++i)
-      for (int j = k; j < C; ++j)
-        if (std::fabs(a[i][j]) > big) { big = std::fabs(a[i][j]); bi = i; bj = j; }
+      for (int j = 0; j < C; ++j) {
+        const double v = std::fabs(a[i][j]);
+        if (!used[j] && v > big) { big = v; bi = i; bj = j; }
+      }
     if (bi != k) for (int j = 0; j < C; ++j) std::swap(a[k][j], a[bi][j]);
-    if (bj != k) { for (int i = 0; i < R; ++i) std::swap(a[i][k], a[i][bj]); std::swap(perm[k], perm[bj]); }
-    const double piv = a[k][k];
-    if (k == 0) piv0 = std::fabs(piv);
-    if (!(std::fabs(piv) > kPivotRtol * piv0) || !(piv0 > 0) || !std::isfinite(piv)) return false;
-    const double ip = 1.0 / piv;
+    const double pv = a[k][bj];
+    if (k == 0) piv0 = std::fabs(pv);
+    if (!(std::fabs(pv) > kPivotRtol * piv0) || !(piv0 > 0) || !std::isfinite(pv)) return false;
+    used[bj] = true;
+    piv[k] = bj;
+    const double ip = 1.0 / pv;
     for (int j = 0; j < C; ++j) a[k][j] *= ip;
     for (int i = 0; i < R; ++i) {
       if (i == k) continue;
-      const double f = a[i][k];
-      if (f == 0.0) continue;
+      const double f = a[i][bj];
       for (int j = 0; j < C; ++j) a[i][j] -= f * a[k][j];
     }
   }
-  for (int f = 0; f < C - R; ++f) {
-    double v[C];
-    for (int j = 0; j < R; ++j) v[j] = -a[j][R + f];
-    for (int j = R; j < C; ++j) v[j] = j == R + f ? 1.0 : 0.0;
-    for (int j = 0; j < C; ++j) z[f][perm[j]] = v[j];
+  // the free columns, in increasing order: null vector f has 1 there, -a[k][free] at piv[k]
+  int f = 0;
+  for (int j = 0; j < C; ++j) {
+    if (used[j]) continue;
+    for (int q = 0; q < C; ++q) z[f][q] = 0.0;
+    z[f][j] = 1.0;
+    for (int k = 0; k < R; ++k) z[f][piv[k]] = -a[k][j];
+    ++f;
   }
   return true;
 }
@@ -147,19 +153,15 @@ inline bool collinear(const double* p, int s) {
 }
 
 // Fundamental matrices through s = 7 (up to 3) or 8 (one) correspondences p (s x 4) in the
-// loop's coordinates (f0 = 1); returns the number of candidates written to `out` (unit)
+// loop's coordinates (f0 = 1; the problem's points similarity-normalized as a whole, so the
+// system's entries are O(1) and the sample is not normalized again, unlike
+// solvers.fundamental_seven_point); returns the number of candidates written to `out` (unit)
 inline int solve_fundamental(const double* p, int s, Vec<9>* out) {
-  double w[8], c[4], rms;
-  for (int i = 0; i < s; ++i) w[i] = 1.0;
-  fundamental_normalization(p, w, s, c, rms);
-  if (!(rms > 0) || !std::isfinite(rms)) return 0;
-  const double ir = 1.0 / rms;
   auto row = [&](int i, double* r) {
-    const double X = (p[4 * i] - c[0]) * ir, Y = (p[4 * i + 1] - c[1]) * ir;
-    const double Xp = (p[4 * i + 2] - c[2]) * ir, Yp = (p[4 * i + 3] - c[3]) * ir;
-    const double a[3] = {X, Y, 1.0}, b[3] = {Xp, Yp, 1.0};
-    for (int k = 0; k < 3; ++k)
-      for (int l = 0; l < 3; ++l) r[3 * k + l] = a[k] * b[l];
+    const double X = p[4 * i], Y = p[4 * i + 1], Xp = p[4 * i + 2], Yp = p[4 * i + 3];
+    r[0] = X * Xp; r[1] = X * Yp; r[2] = X;
+    r[3] = Y * Xp; r[4] = Y * Yp; r[5] = Y;
+    r[6] = Xp; r[7] = Yp; r[8] = 1.0;
   };
   int m = 0;
   Vec<9> un[3];
@@ -196,12 +198,8 @@ inline int solve_fundamental(const double* p, int s, Vec<9>* out) {
     f = svd_correction(f);
     if (all_finite<9>(f)) un[m++] = f;
   }
-  int k = 0;
-  for (int r = 0; r < m; ++r) {
-    Vec<9> u = fundamental_to_user(un[r], c, rms, 1.0);
-    if (normalize<9>(u) && all_finite<9>(u)) out[k++] = u;
-  }
-  return k;
+  for (int r = 0; r < m; ++r) out[r] = un[r];
+  return m;
 }
 
 // The conic through 5 points p (5 x 2) in the loop's coordinates (f0 = 1): 0 or 1
