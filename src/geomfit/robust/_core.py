@@ -13,7 +13,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .. import _native
 from ..errors import ShapeError, Status
+from . import _notes
 from .estimators import estimator_for
 from .options import SCORINGS, RobustOptions, from_keywords, resolve
 from .result import STOP_REASONS, RobustFit
@@ -181,7 +183,7 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
     s = est.sample_size
     if n < s:
         return _Consensus(None, np.zeros(n, bool), 0, 0, "too_few_points", math.nan,
-                          note=f"{n} point(s) with finite coordinates; a minimal sample needs {s}")
+                          note=_notes.too_few(n, s))
     why = est.check_data(x)
     if why:
         return _Consensus(None, np.zeros(n, bool), 0, 0, "degenerate_data", math.nan, note=why)
@@ -247,16 +249,13 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
                 needed = _trials_needed(int(np.sum(best_r <= t)), n, s, float(o.confidence), eta)
     if best_u is None:
         return _Consensus(None, np.zeros(n, bool), trials, n_cand, "no_valid_model", math.nan,
-                          note=f"none of the {trials} samples gave a valid model (repeated, "
-                          "collinear or otherwise degenerate points)")
+                          note=_notes.no_valid_model(trials))
     mask = best_r <= t
     lnfa = _log10_nfa(best_r, t, s, n_cand, float(o.significance_band))
     to_user = _user_map(est, kmat)
     if bool(o.significance) and not lnfa < 0:
         return _Consensus(to_user(best_u), np.zeros(n, bool), trials, n_cand, "no_consensus", lnfa,
-                          note=f"the best model's {int(mask.sum())} point(s) within {o.threshold:g} px "
-                          f"are what unstructured data give by chance (log10 NFA = {lnfa:.1f} >= 0): "
-                          "no structure among the points (outliers only?)")
+                          note=_notes.no_consensus(int(mask.sum()), float(o.threshold), lnfa))
     reason = "converged" if max(needed, min_trials) <= trials else "max_trials"
     weights = start = None
     if math.isfinite(float(o.influence)):
@@ -340,7 +339,8 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
 # --- the public loop ---------------------------------------------------------------------------
 
 
-def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> RobustFit:
+def ransac(model, data, options: RobustOptions | None = None, *, backend: str = "auto",
+           n_threads: int | None = None, **kwargs) -> RobustFit:
     """Robust fit of any model by batched sample consensus, finished by an optimal fit.
 
     0. **Normalization**: each problem's finite points are similarity-normalized once
@@ -410,6 +410,19 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     options : RobustOptions, optional
         The settings (every field documented there, with its unit); unset fields take
         the model's defaults (``model.options``), then the generic ones.
+    backend : {"auto", "native", "numpy"}
+        Where steps 0-5 and the bounded-influence step run.  ``"auto"``: the compiled
+        consensus loop (``_core.robust_consensus``: the same algorithm, every refit on the
+        methods' native kernels, ~10-40x faster) for the built-in conic and
+        fundamental-matrix estimators when every method the options name has a native
+        kernel, else this Python loop; ``"native"``: the compiled loop or
+        InvalidParameterError; ``"numpy"``: the Python loop.  The two loops draw different
+        minimal samples from the same ``rng`` (the compiled one from a counter-based
+        generator keyed by seed, problem and trial), so their results agree in
+        distribution, not bit for bit.  The final refit is the same for both.
+    n_threads : int, optional
+        Threads of the compiled loop (over the problems of a batch) and of the final
+        refit; None: all cores.  The results do not depend on it.
     **kwargs
         Any field of :class:`RobustOptions` (``threshold``, ``scoring``, ``confidence``,
         ``min_trials``, ``max_trials``, ``lo_method``, ``final_method``, ``influence``,
@@ -430,7 +443,6 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     est = estimator_for(model)
     o = resolve(est.options, from_keywords(options, kwargs), est.model)
     t = float(o.threshold)
-    gen = np.random.default_rng(o.rng)
     gmodel = est.model
     d = gmodel.point_dim
     x = np.asarray(data, dtype=float)
@@ -451,7 +463,24 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     lnfa = np.full(p, np.nan)
     reasons = np.empty(p, dtype=object)
     notes = np.full(p, None, dtype=object)
-    for i in range(p):
+    backend = _native.check_backend(backend)
+    nthr = _native.check_threads(n_threads)
+    from . import _native_loop
+
+    kind, why = _native_loop.native_plan(est, o, backend)
+    use_native = _native_loop.check_backend(backend, kind, why)
+    # the finite points of each problem (P, N): all of them in the common case (one test)
+    fin_all = np.ones((p, npts), bool) if np.isfinite(xf).all() else np.isfinite(xf).all(axis=-1)
+    if use_native:
+        masks, w_n, model_u, start_u, n_trials, n_cand, lnfa, reasons, notes = (
+            _native_loop.native_consensus(kind, est, xf, fin_all, o, nthr))
+        if influence:
+            wts = w_n
+        fin_count = fin_all.sum(axis=-1)
+        for i in np.flatnonzero((reasons == "too_few_points") & (fin_count < npts)):
+            notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+    gen = None if use_native else np.random.default_rng(o.rng)
+    for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)
         fidx = np.flatnonzero(fin)
         c = _consensus(est, xf[i][fidx], o, gen)
@@ -467,8 +496,7 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
         if c.reason == "too_few_points" and fidx.size < npts:
             notes[i] += f" ({npts - fidx.size} of the {npts} are NaN or infinite)"
 
-    found = np.isin(reasons, ("converged", "max_trials"))
-    fin_all = np.isfinite(xf).all(axis=-1)
+    found = _among(reasons, ("converged", "max_trials"))
     u0 = np.where(np.isfinite(model_u), model_u, 1.0 / math.sqrt(n))
     leverage, final_rounds, refit = bool(o.leverage), int(o.final_rounds), bool(o.refit)
     fin_m, lo_m = o.final_method, o.lo_method
@@ -488,27 +516,31 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
             np.isfinite(f.u), f.u, u0
         )
 
+    # the final fits: on the packed inliers (_compact_refit), or for the fundamental matrix
+    # after the native loop on all points with weight 0 outside (the kernel's residuals are
+    # those of every point: the same fit, without the NumPy residual pass)
+    refit_fn = _weighted_refit if use_native and kind == 0 else _compact_refit
     if influence:
         # inliers and weights settled by _bounded_influence: one final fit, no update
         method = fin_m if refit else lo_m
         wts = np.where(masks, np.where(wts > 0, wts, 1.0), 0.0)
         u0f = np.where(np.isfinite(start_u).all(axis=-1)[:, None], start_u, u0)
-        final = _compact_refit(est, xf, masks, method, u0f, weights=wts)
+        final = refit_fn(est, xf, masks, method, u0f, weights=wts)
     # (a) settle the inlier set with the cheap LO method (rounds of refit + update)
     elif refit and final_rounds > 2:
         for _ in range(final_rounds - 2):
-            f = _compact_refit(est, xf, masks, lo_m, u0)
+            f = refit_fn(est, xf, masks, lo_m, u0)
             masks, changed, _ = update(f, masks)
             if not np.any(changed):
                 break
     # (b) the final method; inliers recomputed and the fit repeated once if they changed
     if not influence:
         method = fin_m if refit else lo_m
-        final = _compact_refit(est, xf, masks, method, u0)
+        final = refit_fn(est, xf, masks, method, u0)
     if not influence and refit and final_rounds >= 2:
         masks, changed, u02 = update(final, masks)
         if np.any(changed):
-            final = _compact_refit(est, xf, masks, method, u02)
+            final = refit_fn(est, xf, masks, method, u02)
     ok = np.asarray(final.ok)
     fst = np.asarray(final.status).reshape(p)
     degenerate_fit = found & ~ok & (fst == int(Status.DEGENERATE))
@@ -517,7 +549,7 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
         notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
                     f"{Status(int(fst[i])).describe()} (see the final fit's message)")
     status = np.array(final.status).copy()
-    status[np.isin(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
+    status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
     status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
     final = _mark_failed(final, status)
 
@@ -548,9 +580,17 @@ def ransac(model, data, options: RobustOptions | None = None, **kwargs) -> Robus
     )
 
 
+def _among(reasons: np.ndarray, names: tuple) -> np.ndarray:
+    """(P,) bool: the stop reasons (object array) that are among ``names`` (np.isin on
+    object arrays costs tens of microseconds)."""
+    return np.fromiter((r in names for r in reasons), dtype=bool, count=reasons.size)
+
+
 def _mark_failed(f, status: np.ndarray):
     """``f`` (flat batch) with ``status``; the outputs of the problems it marks failed
     (that the fit itself did not) set to NaN."""
+    if np.array_equal(status, f.status):
+        return f
     newly = (status >= int(Status.TOO_FEW_POINTS)) & ~(np.asarray(f.status) >= int(Status.TOO_FEW_POINTS))
     if not newly.any():
         return replace(f, status=status)
@@ -650,6 +690,15 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
         else:
             extra[key] = val
     return replace(f, residuals=res, _extra=extra)
+
+
+def _weighted_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.ndarray, weights=None):
+    """:func:`_compact_refit` as one weighted fit of all ``N`` points (weight 0 outside
+    ``masks``; non-finite points then do not count): for a model whose fit has no per-point
+    extras and a native kernel that returns the residuals of every point (the fundamental
+    matrix)."""
+    w = masks.astype(float) if weights is None else np.where(masks, weights, 0.0)
+    return est.refit(x, w, method, u0=u0)
 
 
 def _reshape_fit(f, bshape: tuple[int, ...]):

@@ -1,0 +1,291 @@
+// What the native consensus loop (robust/consensus.hpp) needs of a model, for the two
+// built-in ones: the fundamental matrix and the conic.  Everything runs in the loop's
+// coordinates (the problem's finite points similarity-normalized once: centroid, RMS
+// distance 1, f0 = 1; distances there are pixels / scale):
+//   sample_size(), degenerate(sample), solve(sample, out) -> count (Kmax at most),
+//   dist2(u, out): squared Sampson distances of all points (inf where undefined),
+//   refit(weights, method, u0, tol, max_iter, u, d2): a registered method's native kernel
+//       (fit_one_fundamental / fit_one_conic with the loop's points as their input),
+//   projector(u): the tangent projector (leverages), to_user(u): the caller's coordinates.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "../conic_fit.hpp"
+#include "../fundamental_fit.hpp"
+#include "minimal.hpp"
+
+namespace geomfit {
+namespace robust {
+
+// the points of one problem in the loop's coordinates: x (N * d, for the kernels) and the
+// coordinates as separate arrays (cols[k][a], for the scoring loops)
+template <int D> struct Points {
+  int N = 0;
+  std::vector<double> x;
+  std::vector<double> cols[D];
+  void set_cols() {
+    for (int k = 0; k < D; ++k) {
+      cols[k].resize(static_cast<std::size_t>(N));
+      for (int a = 0; a < N; ++a) cols[k][a] = x[static_cast<std::size_t>(D * a + k)];
+    }
+  }
+};
+
+struct FundRobust {
+  static constexpr int n = 9, d = 4, dof = 7, Kmax = 3;
+  int s = 7;            // 7 or 8 (the solver)
+  double c[4] = {0, 0, 0, 0}, scale = 1.0, f0u = 600.0;  // the normalization and the user's f0
+  const Points<4>* pts = nullptr;
+
+  int sample_size() const { return s; }
+  bool degenerate(const double* p) const { return repeated(p, s, 4, 0, 2) || repeated(p, s, 4, 2, 2); }
+  int solve(const double* p, Vec<9>* out) const { return solve_fundamental(p, s, out); }
+
+  // squared Sampson distances |p^T F p'|^2 / (|(F p')_12|^2 + |(F^T p)_12|^2) on the points
+  // [0, m) of the columns `cl` (inf where undefined or not finite)
+  static void dist2_cols(const Vec<9>& u, const double* const* cl, int m, double* out) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    const double* Xp = cl[2];
+    const double* Yp = cl[3];
+    for (int a = 0; a < m; ++a) {
+      const double l0 = u[0] * Xp[a] + u[1] * Yp[a] + u[2];
+      const double l1 = u[3] * Xp[a] + u[4] * Yp[a] + u[5];
+      const double l2 = u[6] * Xp[a] + u[7] * Yp[a] + u[8];
+      const double m0 = u[0] * X[a] + u[3] * Y[a] + u[6];
+      const double m1 = u[1] * X[a] + u[4] * Y[a] + u[7];
+      const double r = X[a] * l0 + Y[a] * l1 + l2;
+      const double q = l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1;
+      const double v = r * r / q;
+      out[a] = q > 0 ? (v == v ? v : kInf) : (r == 0 ? 0.0 : kInf);
+    }
+  }
+
+  // MSAC loss sum_a min(d2_a, ts2) on the points [0, m) of the columns, stopped (returning
+  // a value >= bound) once the partial sum exceeds `bound`: the candidate cannot win
+  static double msac_cols(const Vec<9>& u, const double* const* cl, int m, double ts2, double bound) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    const double* Xp = cl[2];
+    const double* Yp = cl[3];
+    double acc = 0.0;
+    for (int a0 = 0; a0 < m; a0 += 32) {
+      const int a1 = std::min(m, a0 + 32);
+      double part = 0.0;
+      for (int a = a0; a < a1; ++a) {
+        const double l0 = u[0] * Xp[a] + u[1] * Yp[a] + u[2];
+        const double l1 = u[3] * Xp[a] + u[4] * Yp[a] + u[5];
+        const double l2 = u[6] * Xp[a] + u[7] * Yp[a] + u[8];
+        const double m0 = u[0] * X[a] + u[3] * Y[a] + u[6];
+        const double m1 = u[1] * X[a] + u[4] * Y[a] + u[7];
+        const double r = X[a] * l0 + Y[a] * l1 + l2;
+        const double q = l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1;
+        // min(r^2 / q, ts2) without the division where the point is outside (q = 0: r = 0
+        // gives 0, else ts2; NaN: ts2, as inf would)
+        const double r2 = r * r, lim = ts2 * q;
+        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
+      }
+      acc += part;
+      if (acc > bound) return acc;
+    }
+    return acc;
+  }
+
+  // the refit of the points with weights w > 0 by the fundamental method `method`
+  // (FundMethodId) from u0, as MinimalSolverEstimator.refit_u does it: those points packed and
+  // similarity-normalized, the method, unconstrained methods followed by the SVD rank-2
+  // correction in that frame, u mapped back (no checks, self-check, planar test or LM
+  // safeguard: the refits are only scored).  d2: the squared distances of all points.
+  bool refit(const double* w, int method, const Vec<9>* u0, double tol, int max_iter, Workspace& ws,
+             Vec<9>& u, double* d2) {
+    const int N = pts->N;
+    int M = 0;
+    for (int a = 0; a < N; ++a) M += w[a] > 0;
+    if (M <= s) return false;
+    ws.reserve<Fundamental>(M);
+    double* xc = ws.xu.data();
+    double* wc = ws.w.data();
+    for (int a = 0, k = 0; a < N; ++a) {
+      if (!(w[a] > 0)) continue;
+      for (int c2 = 0; c2 < 4; ++c2) xc[4 * k + c2] = pts->x[static_cast<std::size_t>(4 * a + c2)];
+      wc[k++] = w[a];
+    }
+    double cc[4], rms;
+    fundamental_normalization(xc, wc, M, cc, rms);
+    if (!(rms > 0) || !std::isfinite(rms)) return false;
+    double* xn = ws.x.data();
+    const double ir = 1.0 / rms;
+    for (int k = 0; k < 4 * M; ++k) xn[k] = (xc[k] - cc[k % 4]) * ir;
+    Problem<Fundamental> p;
+    p.model.f0 = 1.0;
+    p.N = M; p.x = xn; p.w = wc;
+    p.prepare_lazy(ws);
+    FundOptions fo;
+    fo.base.tol = tol;
+    fo.base.max_iter = max_iter;
+    fo.base.safeguard = false;
+    Vec<9> u0n;
+    if (u0) {
+      u0n = fundamental_from_user(*u0, cc, rms, 1.0);
+      if (!normalize<9>(u0n) || !all_finite<9>(u0n)) return false;
+      fo.base.u0 = u0n.data();
+      fo.base.init = Init::Given;
+    }
+    EfnsExtra ex;
+    bool has_ex = false;
+    const Output<9> res = run_fund_method(method, p, fo, ex, has_ex);
+    if (res.status >= TOO_FEW_POINTS || !all_finite<9>(res.u)) return false;
+    const Vec<9> un = (method == FM_EFNS || method == FM_DIRECT) ? res.u : svd_correction(res.u);
+    u = fundamental_to_user(un, cc, rms, 1.0);
+    if (!normalize<9>(u) || !all_finite<9>(u)) return false;
+    const double* cl[4] = {pts->cols[0].data(), pts->cols[1].data(), pts->cols[2].data(), pts->cols[3].data()};
+    dist2_cols(u, cl, N, d2);
+    return true;
+  }
+
+  // P = I - u u^T - n n^T, n the unit part of grad det F orthogonal to u
+  static Mat<9> projector(const Vec<9>& u) {
+    Mat<9> p = tangent_projector<9>(u);
+    Vec<9> g = cofactor(u);
+    const double gu = dot<9>(g, u);
+    for (int k = 0; k < 9; ++k) g[k] -= gu * u[k];
+    if (normalize<9>(g))
+      for (int i = 0; i < 9; ++i) for (int j = 0; j < 9; ++j) p[i * 9 + j] -= g[i] * g[j];
+    return p;
+  }
+  // xi_a and T_a^T u (the leverages)
+  void xi_tu(int a, const Vec<9>& u, double* xi, double* tu) const {
+    Fundamental m;
+    m.f0 = 1.0;
+    const double* xa = pts->x.data() + 4 * a;
+    m.embed(xa, xi);
+    m.jac_rows_dot(xa, u, tu);
+  }
+  static constexpr int tu_dim = 4;
+
+  // unit, the canonical sign, in the caller's coordinates (NaN where not representable)
+  Vec<9> to_user(const Vec<9>& un) const {
+    Vec<9> u = fundamental_to_user(un, c, scale, f0u);
+    if (!normalize<9>(u) || !all_finite<9>(u)) { u.fill(kNaN); return u; }
+    Fundamental::canonical_sign(u);
+    return u;
+  }
+};
+
+struct ConicRobust {
+  static constexpr int n = 6, d = 2, dof = 5, Kmax = 1;
+  double cx = 0.0, cy = 0.0, scale = 1.0, f0u = 600.0;
+  const Points<2>* pts = nullptr;
+
+  int sample_size() const { return 5; }
+  bool degenerate(const double* p) const { return repeated(p, 5, 2, 0, 2) || collinear(p, 5); }
+  int solve(const double* p, Vec<6>* out) const { return solve_conic(p, out); }
+
+  static void dist2_cols(const Vec<6>& u, const double* const* cl, int m, double* out) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    for (int a = 0; a < m; ++a) {
+      const double g0 = X[a] * u[0] + Y[a] * u[1] + u[3], g1 = X[a] * u[1] + Y[a] * u[2] + u[4];
+      const double q = 4 * (g0 * g0 + g1 * g1);
+      const double r = X[a] * (g0 + u[3]) + Y[a] * (g1 + u[4]) + u[5];
+      const double v = r * r / q;
+      out[a] = q > 0 ? (v == v ? v : kInf) : (r == 0 ? 0.0 : kInf);
+    }
+  }
+
+  static double msac_cols(const Vec<6>& u, const double* const* cl, int m, double ts2, double bound) {
+    const double* X = cl[0];
+    const double* Y = cl[1];
+    double acc = 0.0;
+    for (int a0 = 0; a0 < m; a0 += 32) {
+      const int a1 = std::min(m, a0 + 32);
+      double part = 0.0;
+      for (int a = a0; a < a1; ++a) {
+        const double g0 = X[a] * u[0] + Y[a] * u[1] + u[3], g1 = X[a] * u[1] + Y[a] * u[2] + u[4];
+        const double q = 4 * (g0 * g0 + g1 * g1);
+        const double r = X[a] * (g0 + u[3]) + Y[a] * (g1 + u[4]) + u[5];
+        const double r2 = r * r, lim = ts2 * q;
+        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
+      }
+      acc += part;
+      if (acc > bound) return acc;
+    }
+    return acc;
+  }
+
+  // the refit of the points with weights w > 0 by the conic method `method` (MethodId), as
+  // FundRobust::refit
+  bool refit(const double* w, int method, const Vec<6>* u0, double tol, int max_iter, Workspace& ws,
+             Vec<6>& u, double* d2) {
+    const int N = pts->N;
+    int M = 0;
+    for (int a = 0; a < N; ++a) M += w[a] > 0;
+    if (M <= 5) return false;
+    ws.reserve<Conic>(M);
+    double* xn = ws.x.data();
+    double* wc = ws.w.data();
+    double sw = 0.0, sx = 0.0, sy = 0.0;
+    for (int a = 0, k = 0; a < N; ++a) {
+      if (!(w[a] > 0)) continue;
+      const double X = pts->x[static_cast<std::size_t>(2 * a)], Y = pts->x[static_cast<std::size_t>(2 * a + 1)];
+      xn[2 * k] = X; xn[2 * k + 1] = Y; wc[k++] = w[a];
+      sw += w[a]; sx += w[a] * X; sy += w[a] * Y;
+    }
+    double ccx, ccy, rms;
+    conic_normalization(xn, wc, M, sw, sx, sy, ccx, ccy, rms, false);
+    if (!(rms > 0) || !std::isfinite(rms)) return false;
+    const double ir = 1.0 / rms;
+    for (int k = 0; k < M; ++k) { xn[2 * k] = (xn[2 * k] - ccx) * ir; xn[2 * k + 1] = (xn[2 * k + 1] - ccy) * ir; }
+    Problem<Conic> p;
+    p.model.f0 = 1.0;
+    p.N = M; p.x = xn; p.w = wc;
+    p.prepare_lazy(ws);
+    const Mat<6> kmat = conic_similarity_matrix(ccx, ccy, rms, 1.0);
+    Mat<6> metric;
+    if (metric_aware(method)) {
+      metric = matmul<6>(transpose<6>(kmat), kmat);
+      p.metric = &metric;
+    }
+    Options opt;
+    opt.tol = tol;
+    opt.max_iter = max_iter;
+    opt.safeguard = false;
+    Vec<6> u0n;
+    if (u0) {
+      u0n = *u0;
+      if (!geomfit::solve<6>(kmat, u0n) || !normalize<6>(u0n)) return false;
+      opt.u0 = u0n.data();
+      opt.init = Init::Given;
+    }
+    const Output<6> res = run_method<Conic>(method, p, opt);
+    if (res.status >= TOO_FEW_POINTS || !all_finite<6>(res.u)) return false;
+    u = conic_to_user(res.u, ccx, ccy, rms, 1.0);
+    if (!normalize<6>(u) || !all_finite<6>(u)) return false;
+    const double* cl[2] = {pts->cols[0].data(), pts->cols[1].data()};
+    dist2_cols(u, cl, N, d2);
+    return true;
+  }
+
+  static Mat<6> projector(const Vec<6>& u) { return tangent_projector<6>(u); }
+  void xi_tu(int a, const Vec<6>& u, double* xi, double* tu) const {
+    Conic m;
+    m.f0 = 1.0;
+    const double* xa = pts->x.data() + 2 * a;
+    m.embed(xa, xi);
+    m.jac_rows_dot(xa, u, tu);
+  }
+  static constexpr int tu_dim = 2;
+
+  Vec<6> to_user(const Vec<6>& un) const {
+    Vec<6> u = conic_to_user(un, cx, cy, scale, f0u);
+    if (!normalize<6>(u) || !all_finite<6>(u)) { u.fill(kNaN); return u; }
+    Conic::canonical_sign(u);
+    return u;
+  }
+};
+
+}  // namespace robust
+}  // namespace geomfit
