@@ -208,4 +208,5 @@ NB_MODULE(_core, m) {
       }, nb::arg("isa"),
         "choose the kernel build: 'base', or 'avx2' / '' for the best the processor has "
         "(returns the one chosen); not thread-safe against running fits");
+  void bind_image(nb::module_&); bind_image(m);  // the detector's kernels: native/image_bindings.cpp
 }

@@ -1,8 +1,9 @@
 """``geomfit detect`` on several images or folders: one table of the detections.
 
 One image without a table (``--out`` absent or an overlay ``.png``) is the report of
-:func:`geomfit.cli.image_cmds._detect_and_report`.  Otherwise every image is detected in
-turn (or, with ``--scheduler``, one Dask task per image) and:
+:func:`geomfit.cli.image_cmds._detect_and_report`.  Otherwise the images are detected in
+``--jobs`` worker processes (default: every core; 1: in turn in this process; or, with
+``--scheduler``, one Dask task per image), reported in input order, and:
 
 * stdout: one line per image (``--json``: a list of one document per image);
 * ``--out FILE.csv|.json|.parquet``: one row per ellipse, column ``image`` the file's
@@ -154,12 +155,22 @@ def _report(doc: dict, progress: _Progress, args) -> None:
 
 
 def _here(paths: list[str], kw: dict, args) -> list[dict]:
+    from ..errors import InvalidParameterError
+    from ..image.many import parallel_map, resolve_jobs
+
+    jobs = getattr(args, "jobs", None)
+    try:
+        resolve_jobs(jobs, len(paths))
+    except InvalidParameterError as exc:
+        raise CliError(f"--jobs: {exc}") from None
     progress = _Progress(len(paths))
     docs = []
-    for p in paths:
-        docs.append(detect_file(p, kw))
-        _report(docs[-1], progress, args)
-    progress.clear()
+    try:
+        for doc in parallel_map(detect_file, paths, jobs, kw=kw):
+            docs.append(doc)
+            _report(doc, progress, args)
+    finally:
+        progress.clear()
     return docs
 
 

@@ -38,6 +38,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="detect on a Dask cluster, one task per image (a scheduler address, "
                    "'local', or 'local:N' for N local workers; needs the 'distributed' extra)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes for several images (default: every core; 1: one "
+                   "image after the other in this process; the results are the same)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--points", action="store_true", help="include the edge points in the JSON")
     p.add_argument("--sigma", type=float, default=None, help="edge smoothing in pixels (default 1.5)")

@@ -11,6 +11,8 @@ raise :class:`MissingExtraError` (an ImportError naming the extra) without it.
 Public API
 ----------
 detect_ellipses(image, params=None, **overrides) -> list[DetectedEllipse]
+detect_ellipses_many(images, params=None, n_jobs=None, **overrides) -> one list per image
+    (parallel worker processes, results in input order, identical to one at a time)
 DetectorParams: every setting of the detector, with its unit and meaning
 match_features(image1, image2, ...) -> Matches
 epipolar_geometry(image1, image2, ...) -> EpipolarResult
@@ -33,6 +35,7 @@ from .features import (
     match_features,
     sampson_fundamental,
 )
+from .many import detect_ellipses_many
 
 __all__ = [
     "EXTRA",
@@ -43,6 +46,7 @@ __all__ = [
     "as_gray",
     "as_rgb",
     "detect_ellipses",
+    "detect_ellipses_many",
     "DetectedEllipse",
     "Detection",
     "DetectorParams",

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import _ndi
+from . import _kernels, _ndi
 
 __all__ = ["EdgePoints", "noise_level", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
@@ -153,12 +153,40 @@ def edge_points(
     gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
     empty = replace(empty, smooth=smooth)
     mag = np.hypot(gx, gy)
+    kept = _kernels.nms_hysteresis(mag, gx, gy, low, high, border)
+    if kept is None:
+        return empty
+    r, c, m0, nx, ny, mp, mm = kept
+    den = mm - 2.0 * m0 + mp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(den < 0, 0.5 * (mm - mp) / den, 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    xy = np.stack([c + delta * nx, r + delta * ny], -1)
+    return EdgePoints(
+        xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
+        grad_noise=float(gstd), sigma=float(sigma), smooth=smooth,
+        blur=edge_blur(m0, mp, mm, sigma, k=blur_k, min_points=blur_min_points),
+    )
+
+
+def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, high: float,
+                   border: int):
+    """Non-maximum suppression and hysteresis, the NumPy reference of the native kernel
+    (:func:`geomfit.image._kernels.nms_hysteresis` picks one).
+
+    The pixels at least ``border`` from the image's edges (none for ``border`` 0) with
+    ``mag >= low`` whose magnitude ``m0`` is >= the bilinear sample ``mp`` one pixel
+    forward along the gradient ``(nx, ny) = (gx, gy) / m0`` and > the sample ``mm`` one
+    pixel back, kept when their 8-connected group of such pixels reaches ``high``.
+    Returns ``(r, c, m0, nx, ny, mp, mm)`` in raster order, or None when none survives.
+    """
+    h, w = mag.shape
     cand = mag >= low
     cand[:border] = cand[-border:] = False
     cand[:, :border] = cand[:, -border:] = False
     r, c = np.nonzero(cand)
     if r.size == 0:
-        return empty
+        return None
     m0 = mag[r, c]
     nx, ny = gx[r, c] / m0, gy[r, c] / m0
     # gradient magnitude one pixel forward / backward along the gradient (bilinear)
@@ -171,22 +199,12 @@ def edge_points(
     nms[r, c] = True
     lab, nlab = _ndi.label8(nms)
     if nlab == 0:
-        return empty
+        return None
     lr = lab[r, c]
     strong = np.zeros(nlab + 1, dtype=bool)
     strong[lr[m0 >= high]] = True
     keep = strong[lr]
-    r, c, m0, nx, ny, mp, mm = (a[keep] for a in (r, c, m0, nx, ny, mp, mm))
-    den = mm - 2.0 * m0 + mp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        delta = np.where(den < 0, 0.5 * (mm - mp) / den, 0.0)
-    delta = np.clip(delta, -0.5, 0.5)
-    xy = np.stack([c + delta * nx, r + delta * ny], -1)
-    return EdgePoints(
-        xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
-        grad_noise=float(gstd), sigma=float(sigma), smooth=smooth,
-        blur=edge_blur(m0, mp, mm, sigma, k=blur_k, min_points=blur_min_points),
-    )
+    return tuple(a[keep] for a in (r, c, m0, nx, ny, mp, mm))
 
 
 def edge_blur(m0: np.ndarray, mp: np.ndarray, mm: np.ndarray, sigma: float, k: float = 0.96,

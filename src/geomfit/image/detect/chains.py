@@ -20,13 +20,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _ndi
+from .. import _kernels, _ndi
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
     from .params import DetectorParams
 
-__all__ = ["Chains", "find_chains", "edge_chains", "join_chains"]
+__all__ = ["Chains", "find_chains", "edge_chains", "edge_chains_numpy", "join_chains"]
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,18 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
         Largest angle (radians) between the gradient directions of linked neighbours.
     min_length : int
         Shorter chains are dropped.
+
+    The native kernel (:func:`geomfit.image._kernels.edge_chains`) when there is one, else
+    :func:`edge_chains_numpy` (the same chains).
     """
+    if len(ep) == 0:
+        return []
+    fast = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
+    return fast if fast is not None else edge_chains_numpy(ep, max_angle, min_length)
+
+
+def edge_chains_numpy(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length: int = 6) -> list[np.ndarray]:
+    """:func:`edge_chains` in NumPy (the reference of the native kernel)."""
     m = len(ep)
     if m == 0:
         return []

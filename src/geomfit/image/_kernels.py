@@ -1,0 +1,75 @@
+"""The detector's loops in native code (``geomfit._core``, native/image_bindings.cpp), each
+with the NumPy code it replaces kept as its reference.
+
+Each function here runs the compiled kernel when the extension is there and has it, else
+the NumPy reference; both give the same arrays (bitwise: the same operations in the same
+order; ``tests/image/test_image_kernels.py`` compares them on synthetic scenes,
+photographs and random images).  :func:`set_native` (or ``GEOMFIT_IMAGE_NATIVE=0`` in the
+environment) turns the kernels off, to time or check the references.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["native", "set_native", "nms_hysteresis", "edge_chains"]
+
+_enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
+_mod = None
+_tried = False
+
+
+def native():
+    """The compiled module when it has the detector's kernels and they are on, else None."""
+    global _mod, _tried
+    if not _enabled:
+        return None
+    if not _tried:
+        _tried = True
+        try:
+            from .._native import core
+
+            mod = core()
+        except ImportError:
+            mod = None
+        _mod = mod if mod is not None and hasattr(mod, "edge_nms") else None
+    return _mod
+
+
+def set_native(on: bool) -> bool:
+    """Use the native kernels (True) or the NumPy references (False); returns the previous
+    setting."""
+    global _enabled
+    was, _enabled = _enabled, bool(on)
+    return was
+
+
+def _c(a: np.ndarray, dtype) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, high: float,
+                   border: int):
+    """:func:`geomfit.image.edges.nms_hysteresis` (the same arrays), natively when it can."""
+    mod = native()
+    if mod is None or border < 1:
+        from .edges import nms_hysteresis as reference
+
+        return reference(mag, gx, gy, low, high, border)
+    out = mod.edge_nms(_c(mag, np.float64), _c(gx, np.float64), _c(gy, np.float64), float(low), float(high),
+                       int(border))
+    return out if out[0].size else None
+
+
+def edge_chains(rc: np.ndarray, normal: np.ndarray, shape: tuple[int, int], cosmax: float,
+                min_length: int) -> list[np.ndarray] | None:
+    """The chains of :func:`geomfit.image.detect.chains.edge_chains` natively (None when
+    the kernel is off or missing: the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None:
+        return None
+    nodes, off = mod.edge_chains(_c(rc, np.int64).reshape(-1, 2), _c(normal, np.float64).reshape(-1, 2),
+                                 int(shape[0]), int(shape[1]), float(cosmax), int(min_length))
+    return [nodes[a:b] for a, b in zip(off[:-1].tolist(), off[1:].tolist())]
