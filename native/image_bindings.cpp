@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "geomfit/image/chains.hpp"
+#include "geomfit/image/conics.hpp"
 #include "geomfit/image/edges.hpp"
 
 namespace nb = nanobind;
@@ -20,6 +21,7 @@ namespace {
 using Img = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using I2 = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using D2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
   T* data = new T[v.empty() ? 1 : v.size()];
@@ -63,6 +65,35 @@ nb::tuple edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double c
   return nb::make_tuple(to_numpy(c.nodes), to_numpy(c.offsets));
 }
 
+// a (k, p) view of a flat buffer with element strides (sr, sc), checked to stay inside it
+geomfit::image::Strided view(const D1& a, std::int64_t sr, std::int64_t sc, std::int64_t k, std::int64_t p) {
+  if (sr < 0 || sc < 0) throw std::invalid_argument("strides must be >= 0");
+  const std::int64_t last = (k - 1) * sr + (p - 1) * sc;
+  if (k > 0 && p > 0 && last >= static_cast<std::int64_t>(a.shape(0)))
+    throw std::invalid_argument("a point array is too short for its shape and strides");
+  return {a.data(), sr, sc};
+}
+
+// on_conic: u (6, P), the points' x, y and normals as flat buffers with their strides
+// (one (sr, sc) pair for the four), tol (P,) -> bool (K, P)
+nb::ndarray<nb::numpy, bool> on_conic(D2 u, D1 px, D1 py, D1 nx, D1 ny, std::int64_t k, std::int64_t sr,
+                                      std::int64_t sc, D1 tol, double cosmin, double f0) {
+  const std::size_t p = u.shape(1);
+  if (u.shape(0) != 6 || tol.shape(0) != p) throw std::invalid_argument("u must be (6, P) and tol (P,)");
+  if (k < 0) throw std::invalid_argument("k must be >= 0");
+  const std::int64_t pp = static_cast<std::int64_t>(p);
+  const auto vx = view(px, sr, sc, k, pp), vy = view(py, sr, sc, k, pp);
+  const auto wx = view(nx, sr, sc, k, pp), wy = view(ny, sr, sc, k, pp);
+  const std::size_t n = static_cast<std::size_t>(k) * p;
+  bool* out = new bool[n > 0 ? n : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::on_conic(u.data(), k, pp, vx, vy, wx, wy, tol.data(), cosmin, f0, out);
+  }
+  return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -72,4 +103,7 @@ void bind_image(nb::module_& m) {
   m.def("edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
         nb::arg("cosmax"), nb::arg("min_length"),
         "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");
+  m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
+        nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
+        "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");
 }

@@ -204,6 +204,22 @@ def test_detect_folder_table_with_image_column(tmp_path, image_folder, capsys):
     assert main(["detect", str(image_folder), "--out", str(tmp_path / "o.png")]) == 2
 
 
+def test_detect_folder_jobs_same_as_one_after_the_other(tmp_path, image_folder, capsys):
+    """--jobs 2 (worker processes) and --jobs 1 give the same table, in input order; a bad
+    --jobs is a usage error."""
+    tables = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"j{jobs}.json"
+        assert main(["detect", str(image_folder), str(image_folder / "img0.png"), "--jobs", jobs,
+                     "--out", str(out), "--one-scale"]) == 0
+        lines = [ln for ln in capsys.readouterr().out.splitlines() if "ellipse(s)" in ln]
+        assert [ln.split(":")[0].rsplit("/", 1)[-1] for ln in lines] == ["img0.png", "img1.png", "img0.png"]
+        tables.append(json.loads(out.read_text()))
+    assert tables[0] == tables[1] and [r["image"] for r in tables[0]] == ["img0.png", "img1.png", "img0.png"]
+    assert main(["detect", str(image_folder), "--jobs", "-2", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--jobs" in capsys.readouterr().err
+
+
 def test_detect_prints_the_image_name_not_max_axis(image_folder, capsys):
     img = str(image_folder / "img0.png")
     assert main(["detect", img, "--max-axis", "200", "--min-axis", "5", "--one-scale"]) == 0

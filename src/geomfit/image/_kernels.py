@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "nms_hysteresis", "edge_chains"]
+__all__ = ["native", "set_native", "nms_hysteresis", "edge_chains", "on_conic"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -73,3 +73,27 @@ def edge_chains(rc: np.ndarray, normal: np.ndarray, shape: tuple[int, int], cosm
     nodes, off = mod.edge_chains(_c(rc, np.int64).reshape(-1, 2), _c(normal, np.float64).reshape(-1, 2),
                                  int(shape[0]), int(shape[1]), float(cosmax), int(min_length))
     return [nodes[a:b] for a, b in zip(off[:-1].tolist(), off[1:].tolist())]
+
+
+def on_conic(u, px, py, nx, ny, tol, cosmin: float, f0: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.conics.on_conic` natively, for ``u`` (6, P) and the four
+    point arrays of one shape (K, P), (P,) or (M, 1) (None otherwise, or when the kernel is
+    off: the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or not isinstance(u, np.ndarray) or u.ndim != 2 or u.shape[0] != 6:
+        return None
+    shape = np.shape(px)
+    if not (np.shape(py) == np.shape(nx) == np.shape(ny) == shape):
+        return None
+    p = u.shape[1]
+    if shape == (p,) or (len(shape) == 2 and shape[1] == p):
+        k = 1 if len(shape) == 1 else shape[0]
+        sr, sc, out_shape = p, 1, shape
+    elif len(shape) == 2 and shape[1] == 1:
+        k, sr, sc, out_shape = shape[0], 1, 0, (shape[0], p)
+    else:
+        return None
+    t = np.broadcast_to(np.asarray(tol, dtype=np.float64), (p,))
+    flat = [_c(a, np.float64).reshape(-1) for a in (px, py, nx, ny)]
+    out = mod.on_conic(_c(u, np.float64), *flat, k, sr, sc, _c(t, np.float64), float(cosmin), float(f0))
+    return out.reshape(out_shape)

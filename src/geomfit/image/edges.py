@@ -204,6 +204,8 @@ def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, 
     strong = np.zeros(nlab + 1, dtype=bool)
     strong[lr[m0 >= high]] = True
     keep = strong[lr]
+    if not keep.any():
+        return None
     return tuple(a[keep] for a in (r, c, m0, nx, ny, mp, mm))
 
 

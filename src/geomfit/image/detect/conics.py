@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "BoxQuery", "RingQuery",
+from .. import _kernels
+
+__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "on_conic_numpy", "BoxQuery", "RingQuery",
            "ring_bounds", "elliptical_radius", "valid_ellipse", "valid_conic", "inside",
            "outward", "inside_distance", "ellipses_of"]
 
@@ -64,7 +66,17 @@ def on_conic(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: 
     ``|cos| >= cosmin`` with the conic's normal (Sampson distance and angle as in
     :func:`conic_eval`; a vanishing gradient fails).  ``u`` is (6, P), one conic per
     column, and the points (K, P): the long axis last keeps numpy's inner loops long (3x
-    faster than (P, K) with K = 12)."""
+    faster than (P, K) with K = 12).
+
+    The native kernel (:func:`geomfit.image._kernels.on_conic`: the same booleans) for
+    points of shape (K, P), (P,) or (M, 1), else :func:`on_conic_numpy`."""
+    fast = _kernels.on_conic(u, px, py, nx, ny, tol, cosmin, F0)
+    return fast if fast is not None else on_conic_numpy(u, px, py, nx, ny, tol, cosmin)
+
+
+def on_conic_numpy(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray, ny: np.ndarray,
+                   tol: float | np.ndarray, cosmin: float) -> np.ndarray:
+    """:func:`on_conic` in NumPy (the reference of the native kernel)."""
     a, b, c, d, e, f = u
     fd, fe = F0 * d, F0 * e
     gx = a * px + b * py + fd

@@ -1,0 +1,242 @@
+"""The detector's native kernels (geomfit.image._kernels) against the NumPy code each one
+replaces: the same arrays, bitwise, on synthetic scenes, a photograph and random images;
+bad input (NaN, inf, constant, tiny and large images) never crashes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from geomfit.image import _kernels
+from geomfit.image.detect.chains import edge_chains, edge_chains_numpy
+from geomfit.image.detect.conics import on_conic, on_conic_numpy
+from geomfit.image.edges import edge_points, nms_hysteresis
+from geomfit.image.synthetic import random_scene
+
+pytestmark = pytest.mark.skipif(_kernels.native() is None, reason="no native detector kernels in this build")
+
+FIELDS = ("xy", "normal", "strength", "rc")
+
+
+def _gradients(img, sigma=1.5):
+    from geomfit.image import _ndi
+
+    g = np.asarray(img, dtype=float)
+    rows = _ndi.gaussian_filter1d(g, sigma, 0, 0)
+    gx = _ndi.gaussian_filter1d(rows, sigma, 1, 1)
+    gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
+    return np.hypot(gx, gy), gx, gy
+
+
+def _both(fn, *args, **kw):
+    was = _kernels.set_native(False)
+    try:
+        ref = fn(*args, **kw)
+    finally:
+        _kernels.set_native(was)
+    return ref, fn(*args, **kw)
+
+
+def _same_edges(a, b):
+    assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in FIELDS)
+    assert a.blur == b.blur and a.grad_noise == b.grad_noise
+
+
+def _same_chains(ca, cb):
+    assert len(ca) == len(cb)
+    assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ca, cb))
+
+
+def _images():
+    rng = np.random.default_rng(5)
+    out = [random_scene(s).image for s in (0, 1, 2, 7, 11)]
+    out += [rng.random((60, 80)), rng.random((200, 150)) * 0.6,
+            np.kron(rng.random((20, 30)), np.ones((8, 8)))]  # (blocks: straight edges, corners)
+    return out
+
+
+@pytest.mark.parametrize("k", range(8))
+@pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5])
+def test_edge_stage_native_is_the_numpy_code(k, sigma):
+    img = _images()[k]
+    ref, fast = _both(edge_points, img, sigma, 0.008, 0.02, noise="auto" if k < 5 else None)
+    assert len(ref) > 0
+    _same_edges(ref, fast)
+    for min_length in (1, 6, 12):
+        _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), min_length),
+                     edge_chains(ref, np.deg2rad(35.0), min_length))
+
+
+def test_edge_stage_on_a_photograph():
+    data = pytest.importorskip("skimage.data")
+    from geomfit.image import as_gray
+
+    gray = as_gray(data.coffee())
+    for sigma in (1.0, 1.5):
+        ref, fast = _both(edge_points, gray, sigma, 0.008, 0.02)
+        assert len(ref) > 10000
+        _same_edges(ref, fast)
+        a = edge_chains_numpy(ref, np.deg2rad(35.0), 6)
+        _same_chains(a, edge_chains(ref, np.deg2rad(35.0), 6))
+        assert len(a) > 300
+
+
+def test_nms_kernel_thresholds_and_border():
+    mag, gx, gy = _gradients(random_scene(3).image)
+    for low, high, border in ((0.008, 0.02, 2), (0.0, 0.0, 1), (0.05, 0.2, 5), (1e9, 1e9, 2)):
+        ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, low, high, border)
+        if ref is None:
+            assert fast is None
+            continue
+        assert len(ref) == len(fast) == 7
+        assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ref, fast))
+    # border 0: no edge pixel (the NumPy code's rule, kept)
+    assert _kernels.nms_hysteresis(mag, gx, gy, 0.008, 0.02, 0) is None
+
+
+def test_hysteresis_keeps_whole_groups():
+    """A weak pixel 8-connected (diagonally) to a strong one survives; an isolated weak one
+    does not."""
+    mag = np.zeros((9, 12))
+    gx = np.zeros_like(mag)
+    gy = np.ones_like(mag)  # the gradient along the rows: ridges along a row are maxima
+    mag[4, 2:5] = [0.5, 0.05, 0.05]
+    mag[3, 5] = 0.05   # diagonal neighbour of (4, 4)
+    mag[4, 8] = 0.05   # isolated
+    r, c, *_ = _kernels.nms_hysteresis(mag, gx, gy, 0.01, 0.3, 1)
+    assert list(zip(r.tolist(), c.tolist())) == [(3, 5), (4, 2), (4, 3), (4, 4)]
+    ref = nms_hysteresis(mag, gx, gy, 0.01, 0.3, 1)
+    assert np.array_equal(ref[0], r) and np.array_equal(ref[1], c)
+
+
+def test_chains_of_a_loop_and_a_path():
+    """A closed square ring opens at its first pixel; a straight segment runs from its first
+    end; chains come in the order of their smallest pixel index."""
+    from geomfit.image.edges import EdgePoints
+
+    img = np.zeros((40, 40))
+    img[8:20, 8:20] = 1.0
+    img[28:31, 5:35] = 1.0
+    ref, fast = _both(edge_points, img, 1.0, 0.01, 0.02)
+    _same_edges(ref, fast)
+    a, b = edge_chains_numpy(ref, np.deg2rad(35.0), 4), edge_chains(ref, np.deg2rad(35.0), 4)
+    _same_chains(a, b)
+    assert len(a) >= 2 and [int(ch.min()) for ch in a] == sorted(int(ch.min()) for ch in a)
+    steps = [np.abs(np.diff(ref.rc[ch], axis=0)).max() for ch in a]
+    assert max(steps) == 1  # consecutive pixels are 8-neighbours
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (5, 5))
+    assert edge_chains(empty) == []
+
+
+def test_chain_kernel_rejects_bad_pixels():
+    core = _kernels.native()
+    rc = np.array([[1, 1], [1, 1]], dtype=np.int64)
+    nrm = np.array([[1.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match="twice"):
+        core.edge_chains(rc, nrm, 5, 5, 0.8, 1)
+    with pytest.raises(ValueError, match="outside"):
+        core.edge_chains(np.array([[7, 1]], dtype=np.int64), nrm[:1], 5, 5, 0.8, 1)
+    with pytest.raises(ValueError, match=r"\(M, 2\)"):
+        core.edge_chains(rc, nrm[:1], 5, 5, 0.8, 1)
+
+
+@pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
+def test_on_conic_native_is_the_numpy_code(shape):
+    rng = np.random.default_rng(len(shape) + shape[0])
+    p = 40
+    # conics through the region of the points, and random ones
+    u = rng.normal(size=(6, p))
+    u[:, :20] = np.array([1.0, 0.0, 1.0, -200 / 600, -200 / 600, (2 * 200**2 - 150**2) / 600**2])[:, None]
+    u /= np.linalg.norm(u, axis=0)
+    px, py = rng.uniform(0, 400, shape), rng.uniform(0, 400, shape)
+    nx, ny = rng.normal(size=shape), rng.normal(size=shape)
+    for tol in (1.5, rng.uniform(0.5, 30.0, p), np.inf, 0.0):
+        for cosmin in (0.0, 0.87, 1.0):
+            a = on_conic_numpy(u, px, py, nx, ny, tol, cosmin)
+            b = on_conic(u, px, py, nx, ny, tol, cosmin)
+            assert a.shape == b.shape and a.dtype == b.dtype == bool
+            assert np.array_equal(a, b)
+    assert on_conic(u, px, py, nx, ny, 1e6, 0.0).mean() > 0.5  # (the test is not vacuous)
+
+
+def test_on_conic_kernel_checks_its_buffers():
+    core = _kernels.native()
+    u = np.ones((6, 3))
+    x = np.zeros(3)
+    with pytest.raises(ValueError, match="too short"):
+        core.on_conic(u, x, x, x, x, 2, 3, 1, np.ones(3), 0.5, 600.0)
+    with pytest.raises(ValueError, match=r"\(6, P\)"):
+        core.on_conic(np.ones((5, 3)), x, x, x, x, 1, 0, 1, np.ones(3), 0.5, 600.0)
+
+
+# --- bad input: NaN, inf, constant, tiny and large images never crash the kernels -----------
+
+_values = st.sampled_from([0.0, 0.5, 1.0, np.nan, np.inf, -np.inf, 1e300, -1e300, 1e-300])
+
+
+@st.composite
+def _image(draw):
+    h = draw(st.integers(1, 24))
+    w = draw(st.integers(1, 24))
+    kind = draw(st.sampled_from(["random", "constant", "special"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if kind == "constant":
+        return np.full((h, w), draw(_values))
+    img = rng.random((h, w))
+    if kind == "special":
+        mask = rng.random((h, w)) < 0.2
+        img[mask] = draw(_values)
+    return img
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_image(), st.sampled_from([0.7, 1.5]), st.integers(1, 4))
+def test_kernels_never_crash_on_bad_images(img, sigma, border):
+    with np.errstate(all="ignore"):
+        mag, gx, gy = _gradients(img, sigma)
+        ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, 0.01, 0.02, border)
+    assert (ref is None) == (fast is None)
+    if ref is not None:
+        for x, y in zip(ref, fast):
+            assert np.array_equal(x, y, equal_nan=True)
+        r, c = fast[0], fast[1]
+        assert ((r >= border) & (r < img.shape[0] - border) & (c >= border) & (c < img.shape[1] - border)).all()
+        from geomfit.image.edges import EdgePoints
+
+        nrm = np.stack([fast[3], fast[4]], -1)
+        ep = EdgePoints(np.stack([c, r], -1).astype(float), nrm, fast[2], np.stack([r, c], -1), img.shape)
+        with np.errstate(all="ignore"):
+            _same_chains(edge_chains_numpy(ep, 0.6, 1), edge_chains(ep, 0.6, 1))
+    with np.errstate(all="ignore"):
+        a, b = _both(edge_points, img, sigma, 0.01, 0.02, border=border)
+    _same_edges(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 30), st.integers(1, 8), _values, _values, st.sampled_from([0.0, 0.5, 1.0, np.nan]))
+def test_on_conic_never_crashes(p, k, v, t, cosmin):
+    rng = np.random.default_rng(p * 31 + k)
+    u = rng.normal(size=(6, p))
+    u[rng.random((6, p)) < 0.2] = v
+    px = rng.uniform(-10, 10, (k, p))
+    px[rng.random((k, p)) < 0.3] = v
+    tol = np.full(p, t)
+    with np.errstate(all="ignore"):
+        a = on_conic_numpy(u, px, px, px, px, tol, cosmin)
+        b = on_conic(u, px, px, px, px, tol, cosmin)
+    assert np.array_equal(a, b)
+
+
+def test_large_image():
+    """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
+    from geomfit.image.synthetic import Shape, render
+
+    img = render((1500, 2000), [Shape("ellipse", 0.8, (1000.0, 750.0), (600.0, 400.0), 0.3)],
+                 background=0.2, supersample=1)
+    img = img + 0.02 * np.random.default_rng(1).standard_normal(img.shape)
+    ref, fast = _both(edge_points, img, 1.5, 0.008, 0.02, noise="auto")
+    _same_edges(ref, fast)
+    _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), 6), edge_chains(ref, np.deg2rad(35.0), 6))
+    assert len(ref) > 3000  # (the ellipse: ~3170 px of perimeter)
