@@ -13,6 +13,7 @@
 #include "geomfit/image/chains.hpp"
 #include "geomfit/image/conics.hpp"
 #include "geomfit/image/edges.hpp"
+#include "geomfit/image/filters.hpp"
 
 namespace nb = nanobind;
 
@@ -94,6 +95,27 @@ nb::ndarray<nb::numpy, bool> on_conic(D2 u, D1 px, D1 py, D1 nx, D1 ny, std::int
   return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
 }
 
+// correlate1d: a (H, W), odd-length symmetric (sym 1) or antisymmetric (sym -1) weights,
+// axis 0 or 1 -> (H, W), the border replicated
+nb::ndarray<nb::numpy, double> correlate1d(Img a, D1 weights, int sym, int axis) {
+  const std::size_t h = a.shape(0), w = a.shape(1), n = weights.shape(0);
+  if (n % 2 != 1) throw std::invalid_argument("odd-length weights only");
+  if (sym != 1 && sym != -1) throw std::invalid_argument("sym must be 1 or -1");
+  if (axis != 0 && axis != 1) throw std::invalid_argument("axis must be 0 or 1");
+  const std::int64_t s = static_cast<std::int64_t>(n / 2);
+  const double* wt = weights.data();
+  for (std::int64_t k = 0; k < s; ++k)  // (the symmetry the summation order relies on)
+    if (wt[k] != sym * wt[2 * s - k]) throw std::invalid_argument("weights are not (anti)symmetric");
+  double* out = new double[h * w > 0 ? h * w : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::correlate1d_nearest(a.data(), static_cast<std::int64_t>(h), static_cast<std::int64_t>(w),
+                                        wt, s, sym, axis, out);
+  }
+  return nb::ndarray<nb::numpy, double>(out, {h, w}, owner);
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -103,6 +125,8 @@ void bind_image(nb::module_& m) {
   m.def("edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
         nb::arg("cosmax"), nb::arg("min_length"),
         "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");
+  m.def("correlate1d", &correlate1d, nb::arg("a"), nb::arg("weights"), nb::arg("sym"), nb::arg("axis"),
+        "1-D correlation along an axis, border replicated (geomfit.image._ndi.correlate1d_nearest)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -142,6 +142,30 @@ def test_chain_kernel_rejects_bad_pixels():
         core.edge_chains(rc, nrm[:1], 5, 5, 0.8, 1)
 
 
+def test_filters_native_is_the_numpy_code():
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(3)
+    for shape in ((1, 1), (1, 9), (9, 1), (37, 53), (240, 320)):
+        g = rng.random(shape)
+        if g.size > 100:  # (a few NaN, inf and huge values)
+            g[g > 0.995], g[g < 0.003], g[(g > 0.5) & (g < 0.502)] = np.nan, np.inf, 1e300
+        for sigma in (0.7, 1.5, 3.3):
+            for order in (0, 1, 2):
+                for axis in (0, 1, -1):
+                    with np.errstate(all="ignore"):
+                        a, b = _both(_ndi.gaussian_filter1d, g, sigma, order, axis)
+                    assert a.shape == b.shape == shape
+                    assert np.array_equal(a, b, equal_nan=True)
+    with pytest.raises(ValueError, match="symmetric"):
+        _ndi.correlate1d_nearest(g, np.array([1.0, 2.0, 3.0]), 0)
+    core = _kernels.native()
+    with pytest.raises(ValueError, match="symmetric"):
+        core.correlate1d(g, np.array([1.0, 2.0, 3.0]), 1, 0)
+    with pytest.raises(ValueError, match="odd"):
+        core.correlate1d(g, np.array([1.0, 1.0]), 1, 0)
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

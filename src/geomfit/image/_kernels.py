@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "nms_hysteresis", "edge_chains", "on_conic"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "on_conic"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -48,6 +48,15 @@ def set_native(on: bool) -> bool:
 
 def _c(a: np.ndarray, dtype) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=dtype)
+
+
+def correlate1d(a: np.ndarray, weights: np.ndarray, sym: int, axis: int) -> np.ndarray | None:
+    """:func:`geomfit.image._ndi.correlate1d_nearest` of a 2-D float image natively (None
+    when the kernel is off: the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or a.ndim != 2:
+        return None
+    return mod.correlate1d(_c(a, np.float64), _c(weights, np.float64), int(sym), int(axis))
 
 
 def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, high: float,

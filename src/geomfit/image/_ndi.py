@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
+
 
 def gaussian_kernel1d(sigma: float, order: int, radius: int) -> np.ndarray:
     """``scipy.ndimage``'s 1-D Gaussian (derivative) kernel: ``exp(-x^2 / 2 sigma^2)``
@@ -35,14 +37,19 @@ def correlate1d_nearest(a: np.ndarray, weights: np.ndarray, axis: int) -> np.nda
     """``scipy.ndimage.correlate1d(a, weights, axis, mode="nearest")`` for an odd-length
     symmetric or antisymmetric ``weights`` (SciPy's summation order: the centre tap, then
     the pairs of taps from the outermost in)."""
-    a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
-    n = a.shape[-1]
+    a = np.asarray(a, dtype=float)
     size1 = weights.size // 2
     if weights.size % 2 == 0:
         raise ValueError("odd-length weights only")
     sym = 1 if np.all(weights[::-1] == weights) else (-1 if np.all(weights[::-1] == -weights) else 0)
     if sym == 0:
         raise ValueError("symmetric or antisymmetric weights only")
+    if a.ndim == 2:  # (the native kernel: the same sums in the same order)
+        fast = _kernels.correlate1d(a, weights, sym, axis % 2)
+        if fast is not None:
+            return fast
+    a = np.moveaxis(a, axis, -1)
+    n = a.shape[-1]
     pad = np.concatenate([np.repeat(a[..., :1], size1, -1), a, np.repeat(a[..., -1:], size1, -1)], -1)
     out = pad[..., size1 : size1 + n] * weights[size1]
     for k in range(size1, 0, -1):  # j = -k: (iline[-k] +- iline[k]) * w[size1 - k]

@@ -1,0 +1,59 @@
+// The Gaussian (derivative) filters of the edge detector: a 1-D correlation of a 2-D
+// image along one axis, the border replicated (geomfit.image._ndi.correlate1d_nearest,
+// itself scipy.ndimage.correlate1d(mode="nearest")).  The summation order is NumPy's and
+// SciPy's: the centre tap, then the pairs of taps from the outermost in, each pair summed
+// (symmetric weights) or subtracted (antisymmetric) before its product; no FMA.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <vector>
+
+namespace geomfit::image {
+
+// a, out: (h, w) row-major; weights: 2 s + 1 taps; sym: +1 symmetric, -1 antisymmetric
+inline void correlate1d_nearest(const double* a, std::int64_t h, std::int64_t w, const double* weights,
+                                std::int64_t s, int sym, int axis, double* out) {
+  if (h <= 0 || w <= 0) return;
+  const double wc = weights[s];
+  if (axis == 1) {  // along each row
+    std::vector<double> pad(static_cast<std::size_t>(w + 2 * s));
+    for (std::int64_t r = 0; r < h; ++r) {
+      const double* row = a + r * w;
+      for (std::int64_t i = 0; i < s; ++i) {
+        pad[static_cast<std::size_t>(i)] = row[0];
+        pad[static_cast<std::size_t>(s + w + i)] = row[w - 1];
+      }
+      std::copy(row, row + w, pad.begin() + s);
+      double* o = out + r * w;
+      const double* p = pad.data() + s;
+      for (std::int64_t c = 0; c < w; ++c) o[c] = p[c] * wc;
+      for (std::int64_t k = s; k > 0; --k) {
+        const double wk = weights[s - k];
+        if (sym > 0)
+          for (std::int64_t c = 0; c < w; ++c) o[c] += (p[c - k] + p[c + k]) * wk;
+        else
+          for (std::int64_t c = 0; c < w; ++c) o[c] += (p[c - k] - p[c + k]) * wk;
+      }
+    }
+    return;
+  }
+  // along each column: whole rows at a time (row indices clamped)
+  auto row = [&](std::int64_t r) { return a + std::clamp<std::int64_t>(r, 0, h - 1) * w; };
+  for (std::int64_t r = 0; r < h; ++r) {
+    double* o = out + r * w;
+    const double* mid = a + r * w;
+    for (std::int64_t c = 0; c < w; ++c) o[c] = mid[c] * wc;
+    for (std::int64_t k = s; k > 0; --k) {
+      const double wk = weights[s - k];
+      const double* lo = row(r - k);
+      const double* hi = row(r + k);
+      if (sym > 0)
+        for (std::int64_t c = 0; c < w; ++c) o[c] += (lo[c] + hi[c]) * wk;
+      else
+        for (std::int64_t c = 0; c < w; ++c) o[c] += (lo[c] - hi[c]) * wk;
+    }
+  }
+}
+
+}  // namespace geomfit::image
