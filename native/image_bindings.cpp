@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "geomfit/image/arcs.hpp"
 #include "geomfit/image/chains.hpp"
 #include "geomfit/image/conics.hpp"
 #include "geomfit/image/edges.hpp"
@@ -23,6 +24,7 @@ using Img = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu
 using I2 = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using D2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using I1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
   T* data = new T[v.empty() ? 1 : v.size()];
@@ -116,6 +118,33 @@ nb::ndarray<nb::numpy, double> correlate1d(Img a, D1 weights, int sym, int axis)
   return nb::ndarray<nb::numpy, double>(out, {h, w}, owner);
 }
 
+// split_arcs: the chains' phi and s one after the other, offsets (C + 1), the reversal
+// limit of each chain (C,) -> the pieces (chain, start, stop), by chain, sorted within
+nb::tuple split_arcs(D1 phi, D1 s, I1 offsets, D1 rev, double inv_radius, std::int64_t window,
+                     std::int64_t min_points) {
+  const std::size_t t = phi.shape(0), nc = rev.shape(0);
+  if (s.shape(0) != t || offsets.shape(0) != nc + 1) throw std::invalid_argument("phi, s, offsets, rev: bad shapes");
+  const std::int64_t* off = offsets.data();
+  if (off[0] != 0 || off[nc] != static_cast<std::int64_t>(t)) throw std::invalid_argument("bad offsets");
+  for (std::size_t c = 0; c < nc; ++c)
+    if (off[c + 1] < off[c]) throw std::invalid_argument("bad offsets");
+  if (window < 1) throw std::invalid_argument("window must be >= 1");
+  std::vector<std::int64_t> chain, start, stop;
+  {
+    nb::gil_scoped_release release;
+    for (std::size_t c = 0; c < nc; ++c) {
+      const auto pieces = geomfit::image::split_one(phi.data() + off[c], s.data() + off[c], off[c + 1] - off[c],
+                                                    inv_radius, rev.data()[c], window, min_points);
+      for (const auto& [a, b] : pieces) {
+        chain.push_back(static_cast<std::int64_t>(c));
+        start.push_back(a);
+        stop.push_back(b);
+      }
+    }
+  }
+  return nb::make_tuple(to_numpy(chain), to_numpy(start), to_numpy(stop));
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -127,6 +156,9 @@ void bind_image(nb::module_& m) {
         "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");
   m.def("correlate1d", &correlate1d, nb::arg("a"), nb::arg("weights"), nb::arg("sym"), nb::arg("axis"),
         "1-D correlation along an axis, border replicated (geomfit.image._ndi.correlate1d_nearest)");
+  m.def("split_arcs", &split_arcs, nb::arg("phi"), nb::arg("s"), nb::arg("offsets"), nb::arg("rev"),
+        nb::arg("inv_radius"), nb::arg("window"), nb::arg("min_points"),
+        "chains cut at corners and reversals (geomfit.image.detect.arcs._split_one)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

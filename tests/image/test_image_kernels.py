@@ -166,6 +166,47 @@ def test_filters_native_is_the_numpy_code():
         core.correlate1d(g, np.array([1.0, 1.0]), 1, 0)
 
 
+def _same_arcs(a, b):
+    assert len(a.index) == len(b.index)
+    assert all(np.array_equal(x, y) for x, y in zip(a.index, b.index))
+    assert np.array_equal(a.turning, b.turning) and np.array_equal(a.length, b.length)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.05, 0.1])
+def test_arc_splitter_native_is_the_numpy_code(noise):
+    from geomfit.image.detect.arcs import find_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.params import DetectorParams
+
+    p = DetectorParams()
+    rng = np.random.default_rng(9)
+    n_arcs = 0
+    for img in _images()[:5]:
+        img = img + noise * rng.standard_normal(img.shape)
+        ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+        pieces = find_chains(ep, p).pieces
+        ref, fast = _both(find_arcs, ep, pieces, p)
+        _same_arcs(ref, fast)
+        n_arcs += len(ref.index)
+    assert n_arcs > 50
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 60), st.integers(0, 2**32 - 1), st.sampled_from([0.05, 0.2, 1.0]),
+       st.integers(1, 3), st.integers(1, 10))
+def test_split_kernel_is_split_one(n, seed, rev, window, min_points):
+    """Random walks of the normal angle (corners, reversals, several full turns) cut as
+    :func:`_split_one` cuts them."""
+    from geomfit.image.detect.arcs import _split_one
+
+    rng = np.random.default_rng(seed)
+    phi = np.cumsum(rng.normal(0.0, rng.choice([0.05, 0.4, 2.0]), n)) + rng.choice([0.0, 30.0])
+    s = np.cumsum(rng.uniform(0.0, 1.5, n))
+    want = _split_one(phi, s, 6.0, rev, window, min_points)
+    got = _kernels.split_arcs([(None, phi, s, False, np.nan)], 6.0, rev, window, min_points)
+    assert got == [[(int(a), int(b)) for a, b in want]]
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

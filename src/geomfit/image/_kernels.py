@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "on_conic"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "on_conic"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -106,3 +106,29 @@ def on_conic(u, px, py, nx, ny, tol, cosmin: float, f0: float) -> np.ndarray | N
     flat = [_c(a, np.float64).reshape(-1) for a in (px, py, nx, ny)]
     out = mod.on_conic(_c(u, np.float64), *flat, k, sr, sc, _c(t, np.float64), float(cosmin), float(f0))
     return out.reshape(out_shape)
+
+
+def split_arcs(profiles: list, min_radius: float, max_reversal: float, window: int,
+               min_points: int) -> list | None:
+    """The pieces ``[(start, stop), ...]`` of :func:`geomfit.image.detect.arcs._split_one`
+    for each ``(chain, phi, s, simple, rev)`` of ``profiles`` (rev nan: ``max_reversal``),
+    natively in one call; None when the kernel is off, ``window`` < 1 or a value is not
+    finite (the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or window < 1:
+        return None
+    if not profiles:
+        return []
+    phi = np.concatenate([pr[1] for pr in profiles])
+    s = np.concatenate([pr[2] for pr in profiles])
+    if not (np.isfinite(phi).all() and np.isfinite(s).all()):
+        return None
+    off = np.zeros(len(profiles) + 1, dtype=np.int64)
+    off[1:] = np.cumsum([pr[1].size for pr in profiles])
+    rev = np.array([max_reversal if np.isnan(pr[4]) else float(pr[4]) for pr in profiles], dtype=np.float64)
+    chain, start, stop = mod.split_arcs(_c(phi, np.float64), _c(s, np.float64), off, rev, 1.0 / min_radius,
+                                        int(window), int(min_points))
+    out: list = [[] for _ in profiles]
+    for c, a, b in zip(chain.tolist(), start.tolist(), stop.tolist()):
+        out[c].append((a, b))
+    return out

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _ndi
+from .. import _kernels, _ndi
 from .conics import valid_ellipse
 from .fits import fit_batch, fit_rms, line_rms, loc_noise, padded, rms
 
@@ -84,7 +84,7 @@ def _split_one(phi: np.ndarray, s: np.ndarray, min_radius: float, max_reversal: 
                 if hi - lo >= min_points:
                     stack.append((lo, hi))
         else:
-            c = int(over[0])
+            c = max(int(over[0]), 1)  # (q can start more than a full turn above its minimum)
             for lo, hi in ((a, a + c), (a + c, b)):
                 if hi - lo >= min_points:
                     stack.append((lo, hi))
@@ -137,10 +137,18 @@ def split_arcs(
                 rev[i] = max(max_reversal, reversal_nsig * phi_factor * sphi)
     smooth = ~np.isnan(rev) & (phi_smooth > 0)
     out, turn, length = [], [], []
-    for ch, phi, s, simple, r in _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth,
-                                                 phi_smooth):
-        pieces = [(0, ch.size)] if simple else _split_one(phi, s, min_radius, max_reversal, window, min_points,
-                                                          None if np.isnan(r) else float(r))
+    profiles = _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth, phi_smooth)
+    cut = _kernels.split_arcs([pr for pr in profiles if not pr[3]], min_radius, max_reversal, window,
+                              min_points)  # (None: _split_one per chain)
+    k_cut = 0
+    for ch, phi, s, simple, r in profiles:
+        if simple:
+            pieces = [(0, ch.size)]
+        elif cut is not None:
+            pieces, k_cut = cut[k_cut], k_cut + 1
+        else:
+            pieces = _split_one(phi, s, min_radius, max_reversal, window, min_points,
+                                None if np.isnan(r) else float(r))
         for a, b in pieces:
             out.append(ch[a:b])
             turn.append(abs(phi[b - 1] - phi[a]))
