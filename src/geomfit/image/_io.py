@@ -18,6 +18,29 @@ class ImageError(GeomfitError, ValueError):
     values."""
 
 
+#: the files :func:`_read_with_pillow` reads itself (imageio reads them with Pillow too)
+_PILLOW_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def _read_with_pillow(p: Path) -> np.ndarray | None:
+    """A single-frame 8-bit gray, RGB or RGBA PNG / JPEG read directly with Pillow, the
+    reader imageio uses for them (the same array; importing imageio costs ~0.1 s of a
+    cold start); None for anything else or any failure (imageio reads it, or says why
+    it cannot)."""
+    if p.suffix.lower() not in _PILLOW_SUFFIXES:
+        return None
+    try:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            if im.mode not in ("L", "RGB", "RGBA") or getattr(im, "n_frames", 1) != 1:
+                return None
+            arr = np.asarray(im)
+    except Exception:  # noqa: BLE001 - no Pillow, or a file it cannot read: imageio decides
+        return None
+    return arr if arr.dtype == np.uint8 else None
+
+
 def load_image(source) -> np.ndarray:
     """Read an image file or check an array.
 
@@ -46,6 +69,9 @@ def load_image(source) -> np.ndarray:
             raise ImageError(f"{source}: is a directory, not an image")
         if p.stat().st_size == 0:
             raise ImageError(f"{source}: empty file, not an image")
+        arr = _read_with_pillow(p)
+        if arr is not None:
+            return _check(arr, str(source))
         # imageio, scikit-image's own reader (a dependency of the extra): importing
         # skimage.io would import SciPy (skimage.color), 0.5-1 s of a cold start
         iio = require("imageio.v3")
