@@ -88,6 +88,7 @@ def main(argv=None) -> int:
         return compare(*args.compare)
     if not args.out:
         ap.error("OUT.json or --compare A B")
+    ref_coffee = coffee()  # (first: the code as it is when the run starts)
     tasks = [(v, s) for v in (args.variant or VARIANTS) for s in range(args.seeds)]
     if args.jobs > 1:
         from multiprocessing import Pool
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
     scenes: dict = {}
     for v, s, rows, score in res:
         scenes.setdefault(v, {})[str(s)] = {"rows": rows, "score": score}
-    Path(args.out).write_text(json.dumps({"scenes": scenes, "coffee": coffee()}))
+    Path(args.out).write_text(json.dumps({"scenes": scenes, "coffee": ref_coffee}))
     return 0
 
 

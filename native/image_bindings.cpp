@@ -15,6 +15,7 @@
 #include "geomfit/image/conics.hpp"
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
+#include "geomfit/image/fits.hpp"
 
 namespace nb = nanobind;
 
@@ -145,6 +146,37 @@ nb::tuple split_arcs(D1 phi, D1 s, I1 offsets, D1 rev, double inv_radius, std::i
   return nb::make_tuple(to_numpy(chain), to_numpy(start), to_numpy(stop));
 }
 
+// padded: the groups' indices one after the other (flat), their sizes (G,), xy (N, 2),
+// max_points (< 0: all), lmax (>= the longest strided group) -> pts (G, lmax, 2), w (G, lmax)
+nb::tuple padded(I1 flat, I1 sizes, D2 xy, std::int64_t max_points, std::int64_t lmax) {
+  const std::size_t g = sizes.shape(0), nxy = xy.shape(0);
+  if (xy.shape(1) != 2) throw std::invalid_argument("xy must be (N, 2)");
+  const std::int64_t* sz = sizes.data();
+  std::int64_t total = 0;
+  for (std::size_t k = 0; k < g; ++k) {
+    if (sz[k] < 0) throw std::invalid_argument("negative group size");
+    const std::int64_t m = max_points < 0 ? sz[k] : std::min(sz[k], max_points);
+    if (m > lmax) throw std::invalid_argument("lmax is shorter than a group");
+    total += sz[k];
+  }
+  if (total != static_cast<std::int64_t>(flat.shape(0))) throw std::invalid_argument("sizes do not add up to flat");
+  const std::int64_t* f = flat.data();
+  for (std::int64_t i = 0; i < total; ++i)
+    if (f[i] < 0 || f[i] >= static_cast<std::int64_t>(nxy)) throw std::invalid_argument("index out of range");
+  const std::size_t L = static_cast<std::size_t>(lmax < 0 ? 0 : lmax);
+  double* pts = new double[2 * g * L > 0 ? 2 * g * L : 1]();
+  nb::capsule own_p(pts, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  double* w = new double[g * L > 0 ? g * L : 1]();
+  nb::capsule own_w(w, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::padded(f, sz, static_cast<std::int64_t>(g), xy.data(), max_points,
+                           static_cast<std::int64_t>(L), pts, w);
+  }
+  return nb::make_tuple(nb::ndarray<nb::numpy, double>(pts, {g, L, 2}, own_p),
+                        nb::ndarray<nb::numpy, double>(w, {g, L}, own_w));
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -159,6 +191,8 @@ void bind_image(nb::module_& m) {
   m.def("split_arcs", &split_arcs, nb::arg("phi"), nb::arg("s"), nb::arg("offsets"), nb::arg("rev"),
         nb::arg("inv_radius"), nb::arg("window"), nb::arg("min_points"),
         "chains cut at corners and reversals (geomfit.image.detect.arcs._split_one)");
+  m.def("padded", &padded, nb::arg("flat"), nb::arg("sizes"), nb::arg("xy"), nb::arg("max_points"),
+        nb::arg("lmax"), "padded batches of index groups (geomfit.image.detect.fits.padded)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

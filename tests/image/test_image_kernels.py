@@ -207,6 +207,32 @@ def test_split_kernel_is_split_one(n, seed, rev, window, min_points):
     assert got == [[(int(a), int(b)) for a, b in want]]
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(0, 300), min_size=1, max_size=30), st.sampled_from([None, 0, 1, 2, 5, 64, 500]),
+       st.integers(0, 2**32 - 1))
+def test_padded_native_is_the_numpy_code(sizes, max_points, seed):
+    from geomfit.image.detect.fits import padded, padded_numpy
+
+    rng = np.random.default_rng(seed)
+    xy = rng.random((1000, 2)) * 400
+    groups = [rng.integers(0, 1000, n) for n in sizes]
+    (pa, wa), (pb, wb) = padded_numpy(groups, xy, max_points), padded(groups, xy, max_points)
+    assert pa.shape == pb.shape and wa.shape == wb.shape
+    assert np.array_equal(pa, pb) and np.array_equal(wa, wb)
+    assert wb.sum() == sum(min(n, max_points) if max_points is not None else n for n in sizes)
+
+
+def test_padded_kernel_checks_indices():
+    core = _kernels.native()
+    xy = np.zeros((4, 2))
+    with pytest.raises(ValueError, match="range"):
+        core.padded(np.array([0, 4], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 5)
+    with pytest.raises(ValueError, match="add up"):
+        core.padded(np.array([0, 1], dtype=np.int64), np.array([3], dtype=np.int64), xy, -1, 5)
+    with pytest.raises(ValueError, match="lmax"):
+        core.padded(np.array([0, 1], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 1)
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "on_conic"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "on_conic"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -132,3 +132,17 @@ def split_arcs(profiles: list, min_radius: float, max_reversal: float, window: i
     for c, a, b in zip(chain.tolist(), start.tolist(), stop.tolist()):
         out[c].append((a, b))
     return out
+
+
+def padded(groups: list, xy: np.ndarray, max_points: int | None):
+    """:func:`geomfit.image.detect.fits.padded` natively (None when the kernel is off or
+    there are no groups: the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or not groups:
+        return None
+    sizes = np.array([g.size for g in groups], dtype=np.int64)
+    mp = -1 if max_points is None else int(max_points)
+    n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
+    lmax = max(int(n_sel.max(initial=0)), 5)
+    flat = np.concatenate(groups).astype(np.int64, copy=False)
+    return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)

@@ -11,15 +11,25 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _kernels
 from .conics import F0, ellipses_of, valid_conic
 
-__all__ = ["padded", "fit_batch", "rms", "line_rms", "unbiased", "final_fit", "correlation_length",
+__all__ = ["padded", "padded_numpy", "fit_batch", "rms", "line_rms", "unbiased", "final_fit", "correlation_length",
            "loc_noise", "merge_limit", "max_residual", "check_groups"]
 
 
 def padded(groups: list[np.ndarray], xy: np.ndarray, max_points: int | None = None):
     """(G, L, 2) points and (G, L) weights of index groups (strided down to
-    ``max_points``: the points at ``round(linspace(0, n - 1, max_points))``)."""
+    ``max_points``: the points at ``round(linspace(0, n - 1, max_points))``).
+
+    The native kernel (:func:`geomfit.image._kernels.padded`) when there is one, else
+    :func:`padded_numpy` (the same arrays)."""
+    fast = _kernels.padded(groups, xy, max_points)
+    return fast if fast is not None else padded_numpy(groups, xy, max_points)
+
+
+def padded_numpy(groups: list[np.ndarray], xy: np.ndarray, max_points: int | None = None):
+    """:func:`padded` in NumPy (the reference of the native kernel)."""
     sizes = np.array([g.size for g in groups], dtype=np.int64)
     n_sel = sizes if max_points is None else np.minimum(sizes, max_points)
     lmax = max(int(n_sel.max(initial=0)), 5)
