@@ -4,9 +4,11 @@
 // shapes, releases the GIL and copies the results into NumPy arrays.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 
 #include <algorithm>
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <vector>
 
@@ -16,6 +18,7 @@
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
 #include "geomfit/image/fits.hpp"
+#include "geomfit/image/neighbours.hpp"
 
 namespace nb = nanobind;
 
@@ -177,6 +180,20 @@ nb::tuple padded(I1 flat, I1 sizes, D2 xy, std::int64_t max_points, std::int64_t
                         nb::ndarray<nb::numpy, double>(w, {g, L}, own_w));
 }
 
+// pairs_within: xy (N, 2), queries (Q, 2) or None (the pairs q < p of xy), r -> (q, p)
+nb::tuple pairs_within(D2 xy, std::optional<D2> queries, double r) {
+  if (xy.shape(1) != 2 || (queries && queries->shape(1) != 2)) throw std::invalid_argument("points must be (N, 2)");
+  const bool self = !queries.has_value();
+  const double* q = self ? xy.data() : queries->data();
+  const std::int64_t nq = static_cast<std::int64_t>(self ? xy.shape(0) : queries->shape(0));
+  geomfit::image::Pairs pr;
+  {
+    nb::gil_scoped_release release;
+    pr = geomfit::image::pairs_within(xy.data(), static_cast<std::int64_t>(xy.shape(0)), q, nq, r, self);
+  }
+  return nb::make_tuple(to_numpy(pr.q), to_numpy(pr.p));
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -193,6 +210,8 @@ void bind_image(nb::module_& m) {
         "chains cut at corners and reversals (geomfit.image.detect.arcs._split_one)");
   m.def("padded", &padded, nb::arg("flat"), nb::arg("sizes"), nb::arg("xy"), nb::arg("max_points"),
         nb::arg("lmax"), "padded batches of index groups (geomfit.image.detect.fits.padded)");
+  m.def("pairs_within", &pairs_within, nb::arg("xy"), nb::arg("queries").none(), nb::arg("r"),
+        "index pairs of points within a distance (geomfit.image._ndi.pairs_within)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

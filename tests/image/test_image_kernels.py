@@ -233,6 +233,27 @@ def test_padded_kernel_checks_indices():
         core.padded(np.array([0, 1], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 1)
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 300), st.integers(0, 200), st.booleans(), st.sampled_from([0.0, 0.5, 1.0, 3.0, 40.0, np.nan]),
+       st.sampled_from([1.0, 10.0, 1000.0]), st.booleans(), st.integers(0, 2**32 - 1))
+def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid, seed):
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * scale
+    qs = None if self_pairs else rng.random((m, 2)) * scale
+    if grid:  # (points on the integer grid: distances exactly r)
+        xy = np.round(xy)
+        qs = None if qs is None else np.round(qs)
+    if n > 3 and seed % 5 == 0:
+        xy[1] = np.nan  # (non-finite points: the NumPy code runs)
+    a, b = _both(_ndi.pairs_within, xy, r, qs)
+    assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(a, b))
+    if self_pairs and n and r > 0 and not np.isnan(xy).any():
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        assert a[0].size == int(np.triu(d <= r, 1).sum())
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "on_conic"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -146,3 +146,18 @@ def padded(groups: list, xy: np.ndarray, max_points: int | None):
     lmax = max(int(n_sel.max(initial=0)), 5)
     flat = np.concatenate(groups).astype(np.int64, copy=False)
     return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)
+
+
+def pairs_within(xy: np.ndarray, queries: np.ndarray | None, r: float):
+    """:func:`geomfit.image._ndi.pairs_within` natively (None when the kernel is off, or
+    for non-finite points or more than ~1e12 cells a side: the caller runs the NumPy
+    code)."""
+    mod = native()
+    if mod is None:
+        return None
+    xy = _c(xy, np.float64).reshape(-1, 2)
+    qs = None if queries is None else _c(queries, np.float64).reshape(-1, 2)
+    both = xy if qs is None else np.concatenate([xy, qs])
+    if not np.isfinite(both).all() or float(np.ptp(both, axis=0).max()) / float(r) > 1e12:
+        return None
+    return mod.pairs_within(xy, qs, float(r))

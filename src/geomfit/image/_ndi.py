@@ -150,6 +150,9 @@ def pairs_within(xy: np.ndarray, r: float, queries: np.ndarray | None = None):
     empty = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     if len(xy) == 0 or len(qs) == 0 or not r > 0:
         return empty
+    fast = _kernels.pairs_within(xy, queries, r)  # (the native kernel: the same pairs)
+    if fast is not None:
+        return fast
     lo = np.minimum(xy.min(0), qs.min(0))
     cell = float(r)
     cxy = np.floor((xy - lo) / cell).astype(np.int64)
