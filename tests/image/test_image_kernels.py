@@ -247,7 +247,8 @@ def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid,
         qs = None if qs is None else np.round(qs)
     if n > 3 and seed % 5 == 0:
         xy[1] = np.nan  # (non-finite points: the NumPy code runs)
-    a, b = _both(_ndi.pairs_within, xy, r, qs)
+    with np.errstate(invalid="ignore"):
+        a, b = _both(_ndi.pairs_within, xy, r, qs)
     assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(a, b))
     if self_pairs and n and r > 0 and not np.isnan(xy).any():
         d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
