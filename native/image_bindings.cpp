@@ -14,6 +14,7 @@
 
 #include "geomfit/image/arcs.hpp"
 #include "geomfit/image/chains.hpp"
+#include "geomfit/image/conic_geometry.hpp"
 #include "geomfit/image/conics.hpp"
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
@@ -194,6 +195,23 @@ nb::tuple pairs_within(D2 xy, std::optional<D2> queries, double r) {
   return nb::make_tuple(to_numpy(pr.q), to_numpy(pr.p));
 }
 
+// conic_geometry: u (G, 6), f0 -> kind (G,), center (G, 2), semi (G, 2), y2, x2 (G,), or
+// None when a norm overflows
+nb::object conic_geometry(D2 u, double f0) {
+  if (u.shape(1) != 6) throw std::invalid_argument("u must be (G, 6)");
+  const std::size_t g = u.shape(0);
+  std::vector<std::int64_t> kind(g);
+  std::vector<double> center(2 * g), semi(2 * g), y2(g), x2(g);
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::conic_geometry(u.data(), static_cast<std::int64_t>(g), f0, kind.data(), center.data(),
+                                        semi.data(), y2.data(), x2.data());
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(to_numpy(kind), to_numpy(center), to_numpy(semi), to_numpy(y2), to_numpy(x2));
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -212,6 +230,8 @@ void bind_image(nb::module_& m) {
         nb::arg("lmax"), "padded batches of index groups (geomfit.image.detect.fits.padded)");
   m.def("pairs_within", &pairs_within, nb::arg("xy"), nb::arg("queries").none(), nb::arg("r"),
         "index pairs of points within a distance (geomfit.image._ndi.pairs_within)");
+  m.def("conic_geometry", &conic_geometry, nb::arg("u"), nb::arg("f0"),
+        "centres, semi-axes and kinds of conics (geomfit.models.conic.conic_to_ellipse)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -255,6 +255,36 @@ def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid,
         assert a[0].size == int(np.triu(d <= r, 1).sum())
 
 
+def test_conic_geometry_native_is_conic_to_ellipse():
+    """Centres, semi-axes, angles and kinds of random conics (every kind), of ellipses of
+    both signs, with NaN / inf entries, zeros and overflowing norms: bitwise those of
+    ``geomfit.models.conic.conic_to_ellipse``."""
+    from geomfit.image.detect.conics import ellipses_of
+    from geomfit.models.conic import conic_to_ellipse, ellipse_to_conic
+
+    rng = np.random.default_rng(0)
+    c = rng.uniform(0, 600, (3000, 2))
+    ax = np.sort(rng.uniform(3, 300, (3000, 2)), 1)[:, ::-1]
+    us = [rng.normal(size=(2000, 6)), rng.normal(size=(2000, 6)) * 10.0 ** rng.integers(-8, 8, (2000, 6)),
+          ellipse_to_conic(c, ax, rng.uniform(-2, 2, 3000), 600.0) * rng.choice([-1, 1], (3000, 1)),
+          np.zeros((0, 6))]
+    u = rng.normal(size=(500, 6))
+    u[rng.random((500, 6)) < 0.2], u[rng.random((500, 6)) < 0.1], u[:5] = np.nan, np.inf, 0.0
+    u[5, 1] = 1e300  # (a norm that overflows: the NumPy code, which rescales)
+    us.append(u)
+    kinds = set()
+    for u in us:
+        with np.errstate(all="ignore"):
+            ref = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), 600.0)
+            got = ellipses_of(u)
+        for x, y in zip(ref, got):
+            assert x.shape == y.shape and x.dtype == y.dtype
+            assert np.array_equal(x, y, equal_nan=True)
+        kinds |= set(ref[3].tolist())
+    assert kinds == {0, 1, 2, 3, 4, 5}  # every ConicType
+    assert _kernels.native().conic_geometry(np.full((1, 6), 1e300), 600.0) is None
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

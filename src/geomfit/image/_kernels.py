@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -161,3 +161,23 @@ def pairs_within(xy: np.ndarray, queries: np.ndarray | None, r: float):
     if not np.isfinite(both).all() or float(np.ptp(both, axis=0).max()) / float(r) > 1e12:
         return None
     return mod.pairs_within(xy, qs, float(r))
+
+
+def ellipses_of(u: np.ndarray, f0: float):
+    """``geomfit.models.conic.conic_to_ellipse`` of conics ``u`` (G, 6), non-finite
+    entries read as 0 (:func:`geomfit.image.detect.conics.ellipses_of`), natively but for
+    the angle's arctangent and wrap (NumPy's); None when the kernel is off or a norm
+    overflows (the caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or u.ndim != 2 or u.shape[1] != 6:
+        return None
+    out = mod.conic_geometry(_c(u, np.float64), float(f0))
+    if out is None:
+        return None
+    from ..models.conic import ConicType, wrap_angle
+
+    kind, center, semi, y2, x2 = out
+    with np.errstate(all="ignore"):
+        angle = wrap_angle(0.5 * np.arctan2(y2, x2) + np.pi / 2)
+    angle = np.where(kind == int(ConicType.ELLIPSE), angle, np.nan)
+    return center.reshape(-1, 2), semi.reshape(-1, 2), angle, kind

@@ -29,7 +29,11 @@ def perimeter(a, b):
 
 def ellipses_of(u: np.ndarray):
     """``conic_to_ellipse`` of conics ``u`` (G, 6) (non-finite entries as 0): centres
-    (G, 2), semi-axes (G, 2), angles (G,) and conic kinds (G,)."""
+    (G, 2), semi-axes (G, 2), angles (G,) and conic kinds (G,).  The native kernel
+    (:func:`geomfit.image._kernels.ellipses_of`: the same values) when there is one."""
+    fast = _kernels.ellipses_of(u, F0)
+    if fast is not None:
+        return fast
     from ...models.conic import conic_to_ellipse
 
     return conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), F0)
