@@ -73,18 +73,22 @@ nb::tuple edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double c
   return nb::make_tuple(to_numpy(c.nodes), to_numpy(c.offsets));
 }
 
-// a (k, p) view of a flat buffer with element strides (sr, sc), checked to stay inside it
-geomfit::image::Strided view(const D1& a, std::int64_t sr, std::int64_t sc, std::int64_t k, std::int64_t p) {
+// a (k, p) view of a 1-D array (any element stride) by strides (sr, sc) over its
+// entries, checked to stay inside it
+using S1 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using S2 = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
+geomfit::image::Strided view(const S1& a, std::int64_t sr, std::int64_t sc, std::int64_t k, std::int64_t p) {
   if (sr < 0 || sc < 0) throw std::invalid_argument("strides must be >= 0");
   const std::int64_t last = (k - 1) * sr + (p - 1) * sc;
   if (k > 0 && p > 0 && last >= static_cast<std::int64_t>(a.shape(0)))
     throw std::invalid_argument("a point array is too short for its shape and strides");
-  return {a.data(), sr, sc};
+  const std::int64_t es = a.stride(0);
+  return {a.data(), sr * es, sc * es};
 }
 
-// on_conic: u (6, P), the points' x, y and normals as flat buffers with their strides
-// (one (sr, sc) pair for the four), tol (P,) -> bool (K, P)
-nb::ndarray<nb::numpy, bool> on_conic(D2 u, D1 px, D1 py, D1 nx, D1 ny, std::int64_t k, std::int64_t sr,
+// on_conic: u (6, P) (any strides), the points' x, y and normals as 1-D arrays (any
+// stride) read as (K, P) by one (sr, sc) pair, tol (P,) -> bool (K, P)
+nb::ndarray<nb::numpy, bool> on_conic(S2 u, S1 px, S1 py, S1 nx, S1 ny, std::int64_t k, std::int64_t sr,
                                       std::int64_t sc, D1 tol, double cosmin, double f0) {
   const std::size_t p = u.shape(1);
   if (u.shape(0) != 6 || tol.shape(0) != p) throw std::invalid_argument("u must be (6, P) and tol (P,)");
@@ -97,7 +101,8 @@ nb::ndarray<nb::numpy, bool> on_conic(D2 u, D1 px, D1 py, D1 nx, D1 ny, std::int
   nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
   {
     nb::gil_scoped_release release;
-    geomfit::image::on_conic(u.data(), k, pp, vx, vy, wx, wy, tol.data(), cosmin, f0, out);
+    geomfit::image::on_conic(u.data(), u.stride(0), u.stride(1), k, pp, vx, vy, wx, wy, tol.data(), cosmin, f0,
+                             out);
   }
   return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
 }

@@ -302,6 +302,14 @@ def test_on_conic_native_is_the_numpy_code(shape):
             assert a.shape == b.shape and a.dtype == b.dtype == bool
             assert np.array_equal(a, b)
     assert on_conic(u, px, py, nx, ny, 1e6, 0.0).mean() > 0.5  # (the test is not vacuous)
+    # strided views (a transposed u, columns of (P, 2) arrays), as the detector passes them
+    q, nrm = rng.uniform(0, 400, (p, 2)), rng.normal(size=(p, 2))
+    ut = np.ascontiguousarray(u.T).T
+    for tol in (1.5, rng.uniform(0.5, 30.0, p)):
+        a = on_conic_numpy(ut, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol, 0.5)
+        assert np.array_equal(a, on_conic(ut, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol, 0.5))
+        a = on_conic_numpy(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5)
+        assert np.array_equal(a, on_conic(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5))
 
 
 def test_on_conic_kernel_checks_its_buffers():

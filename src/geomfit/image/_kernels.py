@@ -59,6 +59,11 @@ def correlate1d(a: np.ndarray, weights: np.ndarray, sym: int, axis: int) -> np.n
     return mod.correlate1d(_c(a, np.float64), _c(weights, np.float64), int(sym), int(axis))
 
 
+def _f64(a) -> np.ndarray:
+    """``a`` as float64, strides kept (a copy only for another dtype)."""
+    return np.asarray(a, dtype=np.float64)
+
+
 def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, high: float,
                    border: int):
     """:func:`geomfit.image.edges.nms_hysteresis` (the same arrays), natively when it can."""
@@ -103,8 +108,10 @@ def on_conic(u, px, py, nx, ny, tol, cosmin: float, f0: float) -> np.ndarray | N
     else:
         return None
     t = np.broadcast_to(np.asarray(tol, dtype=np.float64), (p,))
-    flat = [_c(a, np.float64).reshape(-1) for a in (px, py, nx, ny)]
-    out = mod.on_conic(_c(u, np.float64), *flat, k, sr, sc, _c(t, np.float64), float(cosmin), float(f0))
+    # (1-D views are passed with their strides; 2-D ones flattened, a copy only when not
+    # contiguous)
+    flat = [_f64(a) if np.ndim(a) == 1 else _c(a, np.float64).reshape(-1) for a in (px, py, nx, ny)]
+    out = mod.on_conic(_f64(u), *flat, k, sr, sc, _c(t, np.float64), float(cosmin), float(f0))
     return out.reshape(out_shape)
 
 
