@@ -217,6 +217,34 @@ nb::object conic_geometry(D2 u, double f0) {
   return nb::make_tuple(to_numpy(kind), to_numpy(center), to_numpy(semi), to_numpy(y2), to_numpy(x2));
 }
 
+// agreement_near: per conic (S,): cx, cy, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi and
+// ut (6, S); per arc: lo, hi, m (A, 2), rho (A,) and the samples sxx, sxy, snx, sny
+// (K, A) -> (S, A) fractions of each arc's samples on each conic
+using B1 = nb::ndarray<const bool, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+nb::ndarray<nb::numpy, double> agreement_near(D1 cx, D1 cy, D1 half, B1 ell, D1 ca, D1 sa, D1 ea, D1 ec, D1 bs,
+                                              D1 r_lo, D1 r_hi, D2 ut, D2 lo, D2 hi, D2 m, D1 rho, D2 sxx, D2 sxy,
+                                              D2 snx, D2 sny, double tol, double cosmin, double f0) {
+  const std::size_t ns = cx.shape(0), na = rho.shape(0), k = sxx.shape(0);
+  for (const D1* a : {&cy, &half, &ca, &sa, &ea, &ec, &bs, &r_lo, &r_hi})
+    if (a->shape(0) != ns) throw std::invalid_argument("the conics' arrays must be (S,)");
+  if (ell.shape(0) != ns || ut.shape(0) != 6 || ut.shape(1) != ns) throw std::invalid_argument("ell (S,), ut (6, S)");
+  for (const D2* a : {&lo, &hi, &m})
+    if (a->shape(0) != na || a->shape(1) != 2) throw std::invalid_argument("the arcs' boxes must be (A, 2)");
+  for (const D2* a : {&sxx, &sxy, &snx, &sny})
+    if (a->shape(0) != k || a->shape(1) != na) throw std::invalid_argument("the samples must be (K, A)");
+  geomfit::image::ConicSide C{cx.data(), cy.data(), half.data(), ca.data(), sa.data(), ea.data(), ec.data(),
+                              bs.data(), r_lo.data(), r_hi.data(), ell.data(), ut.data()};
+  geomfit::image::ArcSide A{lo.data(), hi.data(), m.data(), rho.data(), sxx.data(), sxy.data(), snx.data(), sny.data()};
+  double* out = new double[ns * na > 0 ? ns * na : 1]();
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::agreement_near(C, static_cast<std::int64_t>(ns), A, static_cast<std::int64_t>(na),
+                                   static_cast<std::int64_t>(k), tol, cosmin, f0, out);
+  }
+  return nb::ndarray<nb::numpy, double>(out, {ns, na}, owner);
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -237,6 +265,11 @@ void bind_image(nb::module_& m) {
         "index pairs of points within a distance (geomfit.image._ndi.pairs_within)");
   m.def("conic_geometry", &conic_geometry, nb::arg("u"), nb::arg("f0"),
         "centres, semi-axes and kinds of conics (geomfit.models.conic.conic_to_ellipse)");
+  m.def("agreement_near", &agreement_near, nb::arg("cx"), nb::arg("cy"), nb::arg("half"), nb::arg("ell"),
+        nb::arg("ca"), nb::arg("sa"), nb::arg("ea"), nb::arg("ec"), nb::arg("bs"), nb::arg("r_lo"), nb::arg("r_hi"),
+        nb::arg("ut"), nb::arg("lo"), nb::arg("hi"), nb::arg("m"), nb::arg("rho"), nb::arg("sxx"), nb::arg("sxy"),
+        nb::arg("snx"), nb::arg("sny"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
+        "arcs' samples against conics (geomfit.image.detect.hypotheses.agreement_near)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -285,6 +285,32 @@ def test_conic_geometry_native_is_conic_to_ellipse():
     assert _kernels.native().conic_geometry(np.full((1, 6), 1e300), 600.0) is None
 
 
+def test_agreement_native_is_the_numpy_code():
+    """The agreement of every arc with every conic (the arcs' own conics, perturbed ones,
+    random conics of every kind, NaN ones) as the NumPy code computes it."""
+    from geomfit.image.detect.arcs import find_arcs, measure_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.hypotheses import agreement_near, arc_bounds
+    from geomfit.image.detect.params import DetectorParams
+    from geomfit.image.detect.pipeline import resolved
+
+    rng = np.random.default_rng(4)
+    n_agree = 0
+    for img in _images()[:4]:
+        p = resolved(DetectorParams(), img.shape)
+        ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+        arcs = measure_arcs(ep, find_arcs(ep, find_chains(ep, p).pieces, p), p)
+        pre = arc_bounds(arcs.sx, arcs.sn)
+        u_nan = arcs.u.copy()
+        u_nan[::3, 2] = np.nan
+        for u in (arcs.u, arcs.u + rng.normal(0, 1e-3, arcs.u.shape), rng.normal(size=(40, 6)), u_nan):
+            for tol, cosmin in ((1.5, 0.87), (4.0, 0.0)):
+                a, b = _both(agreement_near, u, arcs.sx, arcs.sn, tol, cosmin, 8192, pre)
+                assert a.shape == b.shape and np.array_equal(a, b)
+                n_agree += int((a > 0.5).sum())
+    assert n_agree > 100
+
+
 @pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
 def test_on_conic_native_is_the_numpy_code(shape):
     rng = np.random.default_rng(len(shape) + shape[0])

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of"]
+__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -188,3 +188,20 @@ def ellipses_of(u: np.ndarray, f0: float):
         angle = wrap_angle(0.5 * np.arctan2(y2, x2) + np.pi / 2)
     angle = np.where(kind == int(ConicType.ELLIPSE), angle, np.nan)
     return center.reshape(-1, 2), semi.reshape(-1, 2), angle, kind
+
+
+def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, tol: float, cosmin: float,
+                   f0: float) -> np.ndarray | None:
+    """The (S, A) fractions of :func:`geomfit.image.detect.hypotheses.agreement_near`
+    natively, from its per-conic arrays (centres ``cc``, box half-sides ``half``,
+    ``ell``, the ring's ``cos``, ``sin``, semi-axes ``ea``, ``ec``, ``bs`` and bounds) and
+    the arcs' bounds ``pre`` (:func:`~geomfit.image.detect.hypotheses.arc_bounds`); None
+    when the kernel is off."""
+    mod = native()
+    if mod is None:
+        return None
+    d = [_c(a, np.float64) for a in (cc[:, 0], cc[:, 1], half)]
+    rest = [_c(np.broadcast_to(a, half.shape), np.float64) for a in (ca, sa, ea, ec, bs, r_lo, r_hi)]
+    arcs = [_c(pre[k], np.float64) for k in ("lo", "hi", "m", "rho", "sxx", "sxy", "snx", "sny")]
+    return mod.agreement_near(*d, _c(ell, np.bool_), *rest, _c(np.asarray(u).T, np.float64), *arcs, float(tol),
+                              float(cosmin), float(f0))

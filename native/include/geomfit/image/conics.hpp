@@ -18,21 +18,62 @@ struct Strided {
   double at(std::int64_t r, std::int64_t c) const { return data[r * sr + c * sc]; }
 };
 
+// one point (x, y) with edge normal (nx, ny) against the conic uc[0], uc[s], ..., uc[5 s]
+inline bool on_conic_one(const double* uc, std::int64_t s, double x, double y, double nx, double ny, double tol,
+                         double cosmin, double f0) {
+  const double a = uc[0], b = uc[s], cc = uc[2 * s];
+  const double fd = f0 * uc[3 * s], fe = f0 * uc[4 * s], f = uc[5 * s];
+  const double gx = a * x + b * y + fd;
+  const double gy = b * x + cc * y + fe;
+  const double q = x * (gx + fd) + y * (gy + fe) + f0 * f0 * f;
+  const double gn = std::sqrt(gx * gx + gy * gy);
+  return std::fabs(q) <= (2.0 * tol) * gn && std::fabs(gx * nx + gy * ny) >= cosmin * gn && gn > 0;
+}
+
 inline void on_conic(const double* u, std::int64_t us0, std::int64_t us1, std::int64_t k, std::int64_t p,
                      Strided px, Strided py, Strided nx, Strided ny, const double* tol, double cosmin,
                      double f0, bool* out) {
-  for (std::int64_t r = 0; r < k; ++r) {
-    for (std::int64_t c = 0; c < p; ++c) {
-      const double* uc = u + c * us1;
-      const double a = uc[0], b = uc[us0], cc = uc[2 * us0];
-      const double fd = f0 * uc[3 * us0], fe = f0 * uc[4 * us0], f = uc[5 * us0];
-      const double x = px.at(r, c), y = py.at(r, c);
-      const double gx = a * x + b * y + fd;
-      const double gy = b * x + cc * y + fe;
-      const double q = x * (gx + fd) + y * (gy + fe) + f0 * f0 * f;
-      const double gn = std::sqrt(gx * gx + gy * gy);
-      out[r * p + c] = std::fabs(q) <= (2.0 * tol[c]) * gn &&
-                       std::fabs(gx * nx.at(r, c) + gy * ny.at(r, c)) >= cosmin * gn && gn > 0;
+  for (std::int64_t r = 0; r < k; ++r)
+    for (std::int64_t c = 0; c < p; ++c)
+      out[r * p + c] = on_conic_one(u + c * us1, us0, px.at(r, c), py.at(r, c), nx.at(r, c), ny.at(r, c),
+                                    tol[c], cosmin, f0);
+}
+
+// The per-conic and per-arc data of the agreement test
+// (geomfit.image.detect.hypotheses.agreement_near), each computed by the NumPy code.
+struct ConicSide {
+  const double *cx, *cy, *half, *ca, *sa, *ea, *ec, *bs, *r_lo, *r_hi;  // (s,)
+  const bool* ell;                                                      // (s,)
+  const double* ut;                                                     // (6, s) row-major
+};
+struct ArcSide {
+  const double *lo, *hi, *m, *rho;    // (a, 2), (a, 2), (a, 2), (a,)
+  const double *sxx, *sxy, *snx, *sny;  // samples (k, a) row-major
+};
+
+// out (s, a), zeroed by the caller: the fraction of each arc's k samples on each conic,
+// for the pairs whose boxes meet and (for ellipses) whose ring bounds meet; 0 elsewhere
+inline void agreement_near(const ConicSide& C, std::int64_t s, const ArcSide& A, std::int64_t na, std::int64_t k,
+                           double tol, double cosmin, double f0, double* out) {
+  for (std::int64_t i = 0; i < s; ++i) {
+    const double cx = C.cx[i], cy = C.cy[i], half = C.half[i];
+    for (std::int64_t j = 0; j < na; ++j) {
+      const bool near = cx - half <= A.hi[2 * j] && cx + half >= A.lo[2 * j] && cy - half <= A.hi[2 * j + 1] &&
+                        cy + half >= A.lo[2 * j + 1];
+      if (!near) continue;
+      if (C.ell[i]) {
+        const double dx = A.m[2 * j] - cx, dy = A.m[2 * j + 1] - cy;
+        const double ct = C.ca[i], st = C.sa[i];
+        const double r = std::hypot((ct * dx + st * dy) / C.ea[i], (ct * dy - st * dx) / C.ec[i]);
+        const double slack = A.rho[j] / C.bs[i];
+        if (!(r - slack <= C.r_hi[i] && r + slack >= C.r_lo[i])) continue;
+      }
+      std::int64_t hits = 0;
+      for (std::int64_t t = 0; t < k; ++t) {
+        const std::int64_t at = t * na + j;
+        hits += on_conic_one(C.ut + i, s, A.sxx[at], A.sxy[at], A.snx[at], A.sny[at], tol, cosmin, f0);
+      }
+      out[i * na + j] = static_cast<double>(hits) / static_cast<double>(k);
     }
   }
 }

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _kernels
 from .conics import (
     F0,
     conic_terms,
@@ -143,6 +144,15 @@ def agreement_near(u: np.ndarray, sx: np.ndarray, sn: np.ndarray, tol: float, co
     if pre is None:
         pre = arc_bounds(sx, sn)
     lo_a, hi_a = pre["lo"], pre["hi"]  # (A, 2)
+    if _kernels.native() is not None:  # (the native kernel: the same fractions)
+        with np.errstate(all="ignore"):
+            bs = np.where(ell, np.minimum(semi[:, 0], semi[:, 1]), 1.0)
+            r_lo, r_hi = ring_bounds(bs, tol)
+            ea, ec = np.where(ell, semi[:, 0], 1.0), np.where(ell, semi[:, 1], 1.0)
+            fast = _kernels.agreement_near(cc, half, ell, np.cos(ang), np.sin(ang), ea, ec, bs, r_lo, r_hi, u,
+                                           pre, tol, cosmin, F0)
+        if fast is not None:
+            return fast
     with np.errstate(all="ignore"):
         near = np.less_equal.outer(cc[:, 0] - half, hi_a[:, 0])
         near &= np.greater_equal.outer(cc[:, 0] + half, lo_a[:, 0])
