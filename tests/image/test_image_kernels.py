@@ -406,6 +406,31 @@ def test_on_conic_never_crashes(p, k, v, t, cosmin):
     assert np.array_equal(a, b)
 
 
+@settings(max_examples=80, deadline=None)
+@given(_image(), st.sampled_from([0.5, 1.0, 2.5, 6.0]), st.integers(0, 2), st.integers(0, 1))
+def test_filters_never_crash(img, sigma, order, axis):
+    from geomfit.image import _ndi
+
+    with np.errstate(all="ignore"):
+        a, b = _both(_ndi.gaussian_filter1d, img, sigma, order, axis)
+    assert a.shape == b.shape == img.shape and np.array_equal(a, b, equal_nan=True)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 40), _values, st.integers(0, 2**32 - 1))
+def test_conic_geometry_never_crashes(g, v, seed):
+    from geomfit.image.detect.conics import ellipses_of
+    from geomfit.models.conic import conic_to_ellipse
+
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(g, 6)) * 10.0 ** rng.integers(-3, 3, (g, 6))
+    u[rng.random((g, 6)) < 0.15] = v
+    with np.errstate(all="ignore"):
+        ref = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), 600.0)
+        got = ellipses_of(u)
+    assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(ref, got))
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render
