@@ -245,6 +245,20 @@ nb::ndarray<nb::numpy, double> agreement_near(D1 cx, D1 cy, D1 half, B1 ell, D1 
   return nb::ndarray<nb::numpy, double>(out, {ns, na}, owner);
 }
 
+// diff_medians: gray (H, W) -> (median of the finite neighbour differences, median of
+// their absolute deviations), or None when none is finite
+nb::object diff_medians(Img g) {
+  double med = 0.0, mad = 0.0;
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::diff_medians(g.data(), static_cast<std::int64_t>(g.shape(0)),
+                                      static_cast<std::int64_t>(g.shape(1)), med, mad);
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(med, mad);
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -270,6 +284,8 @@ void bind_image(nb::module_& m) {
         nb::arg("ut"), nb::arg("lo"), nb::arg("hi"), nb::arg("m"), nb::arg("rho"), nb::arg("sxx"), nb::arg("sxy"),
         nb::arg("snx"), nb::arg("sny"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "arcs' samples against conics (geomfit.image.detect.hypotheses.agreement_near)");
+  m.def("diff_medians", &diff_medians, nb::arg("gray"),
+        "the medians of the noise estimate (geomfit.image.edges.noise_level)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -431,6 +431,26 @@ def test_conic_geometry_never_crashes(g, v, seed):
     assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(ref, got))
 
 
+@settings(max_examples=80, deadline=None)
+@given(_image())
+def test_noise_level_native_is_the_numpy_code(img):
+    from geomfit.image.edges import noise_level
+
+    with np.errstate(all="ignore"):
+        a, b = _both(noise_level, img)
+    assert a == b or (np.isnan(a) and np.isnan(b))
+
+
+def test_noise_level_on_scenes():
+    from geomfit.image.edges import noise_level
+
+    rng = np.random.default_rng(2)
+    for img in _images()[:5]:
+        noisy = img + 0.03 * rng.standard_normal(img.shape)
+        a, b = _both(noise_level, noisy)
+        assert a == b and 0.02 < a < 0.04  # (and it estimates the noise)
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near"]
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -57,6 +57,17 @@ def correlate1d(a: np.ndarray, weights: np.ndarray, sym: int, axis: int) -> np.n
     if mod is None or a.ndim != 2:
         return None
     return mod.correlate1d(_c(a, np.float64), _c(weights, np.float64), int(sym), int(axis))
+
+
+def diff_medians(g: np.ndarray) -> tuple | None:
+    """The two medians of :func:`geomfit.image.edges.noise_level` of a 2-D image ``(median
+    of the finite neighbour differences, median of their absolute deviations)``, ``()``
+    when no difference is finite; None when the kernel is off."""
+    mod = native()
+    if mod is None:
+        return None
+    out = mod.diff_medians(_c(g, np.float64))
+    return () if out is None else out
 
 
 def _f64(a) -> np.ndarray:

@@ -80,6 +80,10 @@ def noise_level(gray: np.ndarray) -> float:
     columns), over sqrt 2.  Edges and texture occupy few pixels and barely move the median;
     on textured photographs it is an upper bound."""
     g = np.asarray(gray, dtype=float)
+    if g.ndim == 2:  # (the native kernel: the same two medians)
+        fast = _kernels.diff_medians(g)
+        if fast is not None:
+            return 0.0 if fast == () else float(1.4826 * fast[1] / np.sqrt(2.0))
     d = np.concatenate([np.diff(g, axis=0).ravel(), np.diff(g, axis=1).ravel()])
     d = d[np.isfinite(d)]
     if d.size == 0:

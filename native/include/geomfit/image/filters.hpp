@@ -2,10 +2,12 @@
 // image along one axis, the border replicated (geomfit.image._ndi.correlate1d_nearest,
 // itself scipy.ndimage.correlate1d(mode="nearest")).  The summation order is NumPy's and
 // SciPy's: the centre tap, then the pairs of taps from the outermost in, each pair summed
-// (symmetric weights) or subtracted (antisymmetric) before its product; no FMA.
+// (symmetric weights) or subtracted (antisymmetric) before its product; no FMA.  And the
+// two medians of the noise estimate (geomfit.image.edges.noise_level).
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -54,6 +56,45 @@ inline void correlate1d_nearest(const double* a, std::int64_t h, std::int64_t w,
         for (std::int64_t c = 0; c < w; ++c) o[c] += (lo[c] - hi[c]) * wk;
     }
   }
+}
+
+}  // namespace geomfit::image
+
+namespace geomfit::image {
+
+// The median of v (n >= 1) as NumPy's median computes it: the middle value, or the mean
+// (a + b) / 2 of the two middle ones; v is reordered.
+inline double median_inplace(std::vector<double>& v) {
+  const std::size_t n = v.size(), h = n / 2;
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(h), v.end());
+  const double hi = v[h];
+  if (n % 2 == 1) return hi;
+  const double lo = *std::max_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(h));
+  return (lo + hi) / 2.0;
+}
+
+// The noise estimate's two medians (geomfit.image.edges.noise_level): of the finite
+// differences d of neighbouring pixels (along columns and rows) and of |d - median|.
+// Returns false when no difference is finite.
+inline bool diff_medians(const double* g, std::int64_t h, std::int64_t w, double& med, double& mad) {
+  std::vector<double> d;
+  d.reserve(static_cast<std::size_t>(2 * h * w));
+  for (std::int64_t r = 0; r + 1 < h; ++r)
+    for (std::int64_t c = 0; c < w; ++c) {
+      const double x = g[(r + 1) * w + c] - g[r * w + c];
+      if (std::isfinite(x)) d.push_back(x);
+    }
+  for (std::int64_t r = 0; r < h; ++r)
+    for (std::int64_t c = 0; c + 1 < w; ++c) {
+      const double x = g[r * w + c + 1] - g[r * w + c];
+      if (std::isfinite(x)) d.push_back(x);
+    }
+  if (d.empty()) return false;
+  std::vector<double> dev(d.size());
+  med = median_inplace(d);
+  for (std::size_t i = 0; i < d.size(); ++i) dev[i] = std::fabs(d[i] - med);
+  mad = median_inplace(dev);
+  return true;
 }
 
 }  // namespace geomfit::image
