@@ -1,0 +1,292 @@
+// geomfit._core's kernels of the ellipse detector (geomfit.image): arrays in, arrays out.
+// The Python side (src/geomfit/image/_native_image.py) checks dtypes and contiguity and
+// keeps the NumPy code each kernel replaces as the reference; this layer checks the
+// shapes, releases the GIL and copies the results into NumPy arrays.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <vector>
+
+#include "geomfit/image/arcs.hpp"
+#include "geomfit/image/chains.hpp"
+#include "geomfit/image/conic_geometry.hpp"
+#include "geomfit/image/conics.hpp"
+#include "geomfit/image/edges.hpp"
+#include "geomfit/image/filters.hpp"
+#include "geomfit/image/fits.hpp"
+#include "geomfit/image/neighbours.hpp"
+
+namespace nb = nanobind;
+
+namespace {
+
+using Img = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using I2 = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using D2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using I1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
+  T* data = new T[v.empty() ? 1 : v.size()];
+  std::copy(v.begin(), v.end(), data);
+  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
+  return nb::ndarray<nb::numpy, T>(data, {v.size()}, owner);
+}
+
+// edge_nms: (mag, gx, gy) (H, W), thresholds, border >= 1 -> r, c, m0, nx, ny, mp, mm of
+// the edge pixels that survive non-maximum suppression and hysteresis, in raster order
+nb::tuple edge_nms(Img mag, Img gx, Img gy, double low, double high, std::int64_t border) {
+  const std::size_t h = mag.shape(0), w = mag.shape(1);
+  if (gx.shape(0) != h || gx.shape(1) != w || gy.shape(0) != h || gy.shape(1) != w)
+    throw std::invalid_argument("mag, gx and gy must have the same shape");
+  if (border < 1) throw std::invalid_argument("border must be >= 1");
+  geomfit::image::EdgePixels e;
+  {
+    nb::gil_scoped_release release;
+    e = geomfit::image::nms_hysteresis(mag.data(), gx.data(), gy.data(), static_cast<std::int64_t>(h),
+                                       static_cast<std::int64_t>(w), low, high, border);
+  }
+  return nb::make_tuple(to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
+                        to_numpy(e.mp), to_numpy(e.mm));
+}
+
+// edge_chains: rc (M, 2) int64, normal (M, 2), image shape, cos of the link angle, the
+// shortest chain -> (nodes, offsets)
+nb::tuple edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double cosmax,
+                      std::int64_t min_length) {
+  const std::size_t m = rc.shape(0);
+  if (rc.shape(1) != 2 || normal.shape(0) != m || normal.shape(1) != 2)
+    throw std::invalid_argument("rc and normal must be (M, 2)");
+  if (h < 0 || w < 0 || (h + 2) * (w + 2) > (std::int64_t{1} << 40))
+    throw std::invalid_argument("bad image shape");
+  geomfit::image::ChainList c;
+  {
+    nb::gil_scoped_release release;
+    c = geomfit::image::edge_chains(rc.data(), normal.data(), static_cast<std::int64_t>(m), h, w, cosmax,
+                                    min_length);
+  }
+  return nb::make_tuple(to_numpy(c.nodes), to_numpy(c.offsets));
+}
+
+// a (k, p) view of a 1-D array (any element stride) by strides (sr, sc) over its
+// entries, checked to stay inside it
+using S1 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using S2 = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
+geomfit::image::Strided view(const S1& a, std::int64_t sr, std::int64_t sc, std::int64_t k, std::int64_t p) {
+  if (sr < 0 || sc < 0) throw std::invalid_argument("strides must be >= 0");
+  const std::int64_t last = (k - 1) * sr + (p - 1) * sc;
+  if (k > 0 && p > 0 && last >= static_cast<std::int64_t>(a.shape(0)))
+    throw std::invalid_argument("a point array is too short for its shape and strides");
+  const std::int64_t es = a.stride(0);
+  return {a.data(), sr * es, sc * es};
+}
+
+// on_conic: u (6, P) (any strides), the points' x, y and normals as 1-D arrays (any
+// stride) read as (K, P) by one (sr, sc) pair, tol (P,) -> bool (K, P)
+nb::ndarray<nb::numpy, bool> on_conic(S2 u, S1 px, S1 py, S1 nx, S1 ny, std::int64_t k, std::int64_t sr,
+                                      std::int64_t sc, D1 tol, double cosmin, double f0) {
+  const std::size_t p = u.shape(1);
+  if (u.shape(0) != 6 || tol.shape(0) != p) throw std::invalid_argument("u must be (6, P) and tol (P,)");
+  if (k < 0) throw std::invalid_argument("k must be >= 0");
+  const std::int64_t pp = static_cast<std::int64_t>(p);
+  const auto vx = view(px, sr, sc, k, pp), vy = view(py, sr, sc, k, pp);
+  const auto wx = view(nx, sr, sc, k, pp), wy = view(ny, sr, sc, k, pp);
+  const std::size_t n = static_cast<std::size_t>(k) * p;
+  bool* out = new bool[n > 0 ? n : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::on_conic(u.data(), u.stride(0), u.stride(1), k, pp, vx, vy, wx, wy, tol.data(), cosmin, f0,
+                             out);
+  }
+  return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
+}
+
+// correlate1d: a (H, W), odd-length symmetric (sym 1) or antisymmetric (sym -1) weights,
+// axis 0 or 1 -> (H, W), the border replicated
+nb::ndarray<nb::numpy, double> correlate1d(Img a, D1 weights, int sym, int axis) {
+  const std::size_t h = a.shape(0), w = a.shape(1), n = weights.shape(0);
+  if (n % 2 != 1) throw std::invalid_argument("odd-length weights only");
+  if (sym != 1 && sym != -1) throw std::invalid_argument("sym must be 1 or -1");
+  if (axis != 0 && axis != 1) throw std::invalid_argument("axis must be 0 or 1");
+  const std::int64_t s = static_cast<std::int64_t>(n / 2);
+  const double* wt = weights.data();
+  for (std::int64_t k = 0; k < s; ++k)  // (the symmetry the summation order relies on)
+    if (wt[k] != sym * wt[2 * s - k]) throw std::invalid_argument("weights are not (anti)symmetric");
+  double* out = new double[h * w > 0 ? h * w : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::correlate1d_nearest(a.data(), static_cast<std::int64_t>(h), static_cast<std::int64_t>(w),
+                                        wt, s, sym, axis, out);
+  }
+  return nb::ndarray<nb::numpy, double>(out, {h, w}, owner);
+}
+
+// split_arcs: the chains' phi and s one after the other, offsets (C + 1), the reversal
+// limit of each chain (C,) -> the pieces (chain, start, stop), by chain, sorted within
+nb::tuple split_arcs(D1 phi, D1 s, I1 offsets, D1 rev, double inv_radius, std::int64_t window,
+                     std::int64_t min_points) {
+  const std::size_t t = phi.shape(0), nc = rev.shape(0);
+  if (s.shape(0) != t || offsets.shape(0) != nc + 1) throw std::invalid_argument("phi, s, offsets, rev: bad shapes");
+  const std::int64_t* off = offsets.data();
+  if (off[0] != 0 || off[nc] != static_cast<std::int64_t>(t)) throw std::invalid_argument("bad offsets");
+  for (std::size_t c = 0; c < nc; ++c)
+    if (off[c + 1] < off[c]) throw std::invalid_argument("bad offsets");
+  if (window < 1) throw std::invalid_argument("window must be >= 1");
+  std::vector<std::int64_t> chain, start, stop;
+  {
+    nb::gil_scoped_release release;
+    for (std::size_t c = 0; c < nc; ++c) {
+      const auto pieces = geomfit::image::split_one(phi.data() + off[c], s.data() + off[c], off[c + 1] - off[c],
+                                                    inv_radius, rev.data()[c], window, min_points);
+      for (const auto& [a, b] : pieces) {
+        chain.push_back(static_cast<std::int64_t>(c));
+        start.push_back(a);
+        stop.push_back(b);
+      }
+    }
+  }
+  return nb::make_tuple(to_numpy(chain), to_numpy(start), to_numpy(stop));
+}
+
+// padded: the groups' indices one after the other (flat), their sizes (G,), xy (N, 2),
+// max_points (< 0: all), lmax (>= the longest strided group) -> pts (G, lmax, 2), w (G, lmax)
+nb::tuple padded(I1 flat, I1 sizes, D2 xy, std::int64_t max_points, std::int64_t lmax) {
+  const std::size_t g = sizes.shape(0), nxy = xy.shape(0);
+  if (xy.shape(1) != 2) throw std::invalid_argument("xy must be (N, 2)");
+  const std::int64_t* sz = sizes.data();
+  std::int64_t total = 0;
+  for (std::size_t k = 0; k < g; ++k) {
+    if (sz[k] < 0) throw std::invalid_argument("negative group size");
+    const std::int64_t m = max_points < 0 ? sz[k] : std::min(sz[k], max_points);
+    if (m > lmax) throw std::invalid_argument("lmax is shorter than a group");
+    total += sz[k];
+  }
+  if (total != static_cast<std::int64_t>(flat.shape(0))) throw std::invalid_argument("sizes do not add up to flat");
+  const std::int64_t* f = flat.data();
+  for (std::int64_t i = 0; i < total; ++i)
+    if (f[i] < 0 || f[i] >= static_cast<std::int64_t>(nxy)) throw std::invalid_argument("index out of range");
+  const std::size_t L = static_cast<std::size_t>(lmax < 0 ? 0 : lmax);
+  double* pts = new double[2 * g * L > 0 ? 2 * g * L : 1]();
+  nb::capsule own_p(pts, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  double* w = new double[g * L > 0 ? g * L : 1]();
+  nb::capsule own_w(w, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::padded(f, sz, static_cast<std::int64_t>(g), xy.data(), max_points,
+                           static_cast<std::int64_t>(L), pts, w);
+  }
+  return nb::make_tuple(nb::ndarray<nb::numpy, double>(pts, {g, L, 2}, own_p),
+                        nb::ndarray<nb::numpy, double>(w, {g, L}, own_w));
+}
+
+// pairs_within: xy (N, 2), queries (Q, 2) or None (the pairs q < p of xy), r -> (q, p)
+nb::tuple pairs_within(D2 xy, std::optional<D2> queries, double r) {
+  if (xy.shape(1) != 2 || (queries && queries->shape(1) != 2)) throw std::invalid_argument("points must be (N, 2)");
+  const bool self = !queries.has_value();
+  const double* q = self ? xy.data() : queries->data();
+  const std::int64_t nq = static_cast<std::int64_t>(self ? xy.shape(0) : queries->shape(0));
+  geomfit::image::Pairs pr;
+  {
+    nb::gil_scoped_release release;
+    pr = geomfit::image::pairs_within(xy.data(), static_cast<std::int64_t>(xy.shape(0)), q, nq, r, self);
+  }
+  return nb::make_tuple(to_numpy(pr.q), to_numpy(pr.p));
+}
+
+// conic_geometry: u (G, 6), f0 -> kind (G,), center (G, 2), semi (G, 2), y2, x2 (G,), or
+// None when a norm overflows
+nb::object conic_geometry(D2 u, double f0) {
+  if (u.shape(1) != 6) throw std::invalid_argument("u must be (G, 6)");
+  const std::size_t g = u.shape(0);
+  std::vector<std::int64_t> kind(g);
+  std::vector<double> center(2 * g), semi(2 * g), y2(g), x2(g);
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::conic_geometry(u.data(), static_cast<std::int64_t>(g), f0, kind.data(), center.data(),
+                                        semi.data(), y2.data(), x2.data());
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(to_numpy(kind), to_numpy(center), to_numpy(semi), to_numpy(y2), to_numpy(x2));
+}
+
+// agreement_near: per conic (S,): cx, cy, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi and
+// ut (6, S); per arc: lo, hi, m (A, 2), rho (A,) and the samples sxx, sxy, snx, sny
+// (K, A) -> (S, A) fractions of each arc's samples on each conic
+using B1 = nb::ndarray<const bool, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+nb::ndarray<nb::numpy, double> agreement_near(D1 cx, D1 cy, D1 half, B1 ell, D1 ca, D1 sa, D1 ea, D1 ec, D1 bs,
+                                              D1 r_lo, D1 r_hi, D2 ut, D2 lo, D2 hi, D2 m, D1 rho, D2 sxx, D2 sxy,
+                                              D2 snx, D2 sny, double tol, double cosmin, double f0) {
+  const std::size_t ns = cx.shape(0), na = rho.shape(0), k = sxx.shape(0);
+  for (const D1* a : {&cy, &half, &ca, &sa, &ea, &ec, &bs, &r_lo, &r_hi})
+    if (a->shape(0) != ns) throw std::invalid_argument("the conics' arrays must be (S,)");
+  if (ell.shape(0) != ns || ut.shape(0) != 6 || ut.shape(1) != ns) throw std::invalid_argument("ell (S,), ut (6, S)");
+  for (const D2* a : {&lo, &hi, &m})
+    if (a->shape(0) != na || a->shape(1) != 2) throw std::invalid_argument("the arcs' boxes must be (A, 2)");
+  for (const D2* a : {&sxx, &sxy, &snx, &sny})
+    if (a->shape(0) != k || a->shape(1) != na) throw std::invalid_argument("the samples must be (K, A)");
+  geomfit::image::ConicSide C{cx.data(), cy.data(), half.data(), ca.data(), sa.data(), ea.data(), ec.data(),
+                              bs.data(), r_lo.data(), r_hi.data(), ell.data(), ut.data()};
+  geomfit::image::ArcSide A{lo.data(), hi.data(), m.data(), rho.data(), sxx.data(), sxy.data(), snx.data(), sny.data()};
+  double* out = new double[ns * na > 0 ? ns * na : 1]();
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::agreement_near(C, static_cast<std::int64_t>(ns), A, static_cast<std::int64_t>(na),
+                                   static_cast<std::int64_t>(k), tol, cosmin, f0, out);
+  }
+  return nb::ndarray<nb::numpy, double>(out, {ns, na}, owner);
+}
+
+// diff_medians: gray (H, W) -> (median of the finite neighbour differences, median of
+// their absolute deviations), or None when none is finite
+nb::object diff_medians(Img g) {
+  double med = 0.0, mad = 0.0;
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::diff_medians(g.data(), static_cast<std::int64_t>(g.shape(0)),
+                                      static_cast<std::int64_t>(g.shape(1)), med, mad);
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(med, mad);
+}
+
+}  // namespace
+
+void bind_image(nb::module_& m) {
+  m.def("edge_nms", &edge_nms, nb::arg("mag"), nb::arg("gx"), nb::arg("gy"), nb::arg("low"),
+        nb::arg("high"), nb::arg("border"),
+        "non-maximum suppression and hysteresis of the edge detector (geomfit.image.edges)");
+  m.def("edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
+        nb::arg("cosmax"), nb::arg("min_length"),
+        "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");
+  m.def("correlate1d", &correlate1d, nb::arg("a"), nb::arg("weights"), nb::arg("sym"), nb::arg("axis"),
+        "1-D correlation along an axis, border replicated (geomfit.image._ndi.correlate1d_nearest)");
+  m.def("split_arcs", &split_arcs, nb::arg("phi"), nb::arg("s"), nb::arg("offsets"), nb::arg("rev"),
+        nb::arg("inv_radius"), nb::arg("window"), nb::arg("min_points"),
+        "chains cut at corners and reversals (geomfit.image.detect.arcs._split_one)");
+  m.def("padded", &padded, nb::arg("flat"), nb::arg("sizes"), nb::arg("xy"), nb::arg("max_points"),
+        nb::arg("lmax"), "padded batches of index groups (geomfit.image.detect.fits.padded)");
+  m.def("pairs_within", &pairs_within, nb::arg("xy"), nb::arg("queries").none(), nb::arg("r"),
+        "index pairs of points within a distance (geomfit.image._ndi.pairs_within)");
+  m.def("conic_geometry", &conic_geometry, nb::arg("u"), nb::arg("f0"),
+        "centres, semi-axes and kinds of conics (geomfit.models.conic.conic_to_ellipse)");
+  m.def("agreement_near", &agreement_near, nb::arg("cx"), nb::arg("cy"), nb::arg("half"), nb::arg("ell"),
+        nb::arg("ca"), nb::arg("sa"), nb::arg("ea"), nb::arg("ec"), nb::arg("bs"), nb::arg("r_lo"), nb::arg("r_hi"),
+        nb::arg("ut"), nb::arg("lo"), nb::arg("hi"), nb::arg("m"), nb::arg("rho"), nb::arg("sxx"), nb::arg("sxy"),
+        nb::arg("snx"), nb::arg("sny"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
+        "arcs' samples against conics (geomfit.image.detect.hypotheses.agreement_near)");
+  m.def("diff_medians", &diff_medians, nb::arg("gray"),
+        "the medians of the noise estimate (geomfit.image.edges.noise_level)");
+  m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
+        nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
+        "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");
+}

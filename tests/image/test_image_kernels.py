@@ -1,0 +1,464 @@
+"""The detector's native kernels (geomfit.image._kernels) against the NumPy code each one
+replaces: the same arrays, bitwise, on synthetic scenes, a photograph and random images;
+bad input (NaN, inf, constant, tiny and large images) never crashes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from geomfit.image import _kernels
+from geomfit.image.detect.chains import edge_chains, edge_chains_numpy
+from geomfit.image.detect.conics import on_conic, on_conic_numpy
+from geomfit.image.edges import edge_points, nms_hysteresis
+from geomfit.image.synthetic import random_scene
+
+pytestmark = pytest.mark.skipif(_kernels.native() is None, reason="no native detector kernels in this build")
+
+FIELDS = ("xy", "normal", "strength", "rc")
+
+
+def _gradients(img, sigma=1.5):
+    from geomfit.image import _ndi
+
+    g = np.asarray(img, dtype=float)
+    rows = _ndi.gaussian_filter1d(g, sigma, 0, 0)
+    gx = _ndi.gaussian_filter1d(rows, sigma, 1, 1)
+    gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
+    return np.hypot(gx, gy), gx, gy
+
+
+def _both(fn, *args, **kw):
+    was = _kernels.set_native(False)
+    try:
+        ref = fn(*args, **kw)
+    finally:
+        _kernels.set_native(was)
+    return ref, fn(*args, **kw)
+
+
+def _same_edges(a, b):
+    assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in FIELDS)
+    assert a.blur == b.blur and a.grad_noise == b.grad_noise
+
+
+def _same_chains(ca, cb):
+    assert len(ca) == len(cb)
+    assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ca, cb))
+
+
+def _images():
+    rng = np.random.default_rng(5)
+    out = [random_scene(s).image for s in (0, 1, 2, 7, 11)]
+    out += [rng.random((60, 80)), rng.random((200, 150)) * 0.6,
+            np.kron(rng.random((20, 30)), np.ones((8, 8)))]  # (blocks: straight edges, corners)
+    return out
+
+
+@pytest.mark.parametrize("k", range(8))
+@pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5])
+def test_edge_stage_native_is_the_numpy_code(k, sigma):
+    img = _images()[k]
+    ref, fast = _both(edge_points, img, sigma, 0.008, 0.02, noise="auto" if k < 5 else None)
+    assert len(ref) > 0
+    _same_edges(ref, fast)
+    for min_length in (1, 6, 12):
+        _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), min_length),
+                     edge_chains(ref, np.deg2rad(35.0), min_length))
+
+
+def test_edge_stage_on_a_photograph():
+    data = pytest.importorskip("skimage.data")
+    from geomfit.image import as_gray
+
+    gray = as_gray(data.coffee())
+    for sigma in (1.0, 1.5):
+        ref, fast = _both(edge_points, gray, sigma, 0.008, 0.02)
+        assert len(ref) > 10000
+        _same_edges(ref, fast)
+        a = edge_chains_numpy(ref, np.deg2rad(35.0), 6)
+        _same_chains(a, edge_chains(ref, np.deg2rad(35.0), 6))
+        assert len(a) > 300
+
+
+def test_nms_kernel_thresholds_and_border():
+    mag, gx, gy = _gradients(random_scene(3).image)
+    for low, high, border in ((0.008, 0.02, 2), (0.0, 0.0, 1), (0.05, 0.2, 5), (1e9, 1e9, 2)):
+        ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, low, high, border)
+        if ref is None:
+            assert fast is None
+            continue
+        assert len(ref) == len(fast) == 7
+        assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ref, fast))
+    # border 0: no edge pixel (the NumPy code's rule, kept)
+    assert _kernels.nms_hysteresis(mag, gx, gy, 0.008, 0.02, 0) is None
+
+
+def test_hysteresis_keeps_whole_groups():
+    """A weak pixel 8-connected (diagonally) to a strong one survives; an isolated weak one
+    does not."""
+    mag = np.zeros((9, 12))
+    gx = np.zeros_like(mag)
+    gy = np.ones_like(mag)  # the gradient along the rows: ridges along a row are maxima
+    mag[4, 2:5] = [0.5, 0.05, 0.05]
+    mag[3, 5] = 0.05   # diagonal neighbour of (4, 4)
+    mag[4, 8] = 0.05   # isolated
+    r, c, *_ = _kernels.nms_hysteresis(mag, gx, gy, 0.01, 0.3, 1)
+    assert list(zip(r.tolist(), c.tolist())) == [(3, 5), (4, 2), (4, 3), (4, 4)]
+    ref = nms_hysteresis(mag, gx, gy, 0.01, 0.3, 1)
+    assert np.array_equal(ref[0], r) and np.array_equal(ref[1], c)
+
+
+def test_chains_of_a_loop_and_a_path():
+    """A closed square ring opens at its first pixel; a straight segment runs from its first
+    end; chains come in the order of their smallest pixel index."""
+    from geomfit.image.edges import EdgePoints
+
+    img = np.zeros((40, 40))
+    img[8:20, 8:20] = 1.0
+    img[28:31, 5:35] = 1.0
+    ref, fast = _both(edge_points, img, 1.0, 0.01, 0.02)
+    _same_edges(ref, fast)
+    a, b = edge_chains_numpy(ref, np.deg2rad(35.0), 4), edge_chains(ref, np.deg2rad(35.0), 4)
+    _same_chains(a, b)
+    assert len(a) >= 2 and [int(ch.min()) for ch in a] == sorted(int(ch.min()) for ch in a)
+    steps = [np.abs(np.diff(ref.rc[ch], axis=0)).max() for ch in a]
+    assert max(steps) == 1  # consecutive pixels are 8-neighbours
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (5, 5))
+    assert edge_chains(empty) == []
+
+
+def test_chain_kernel_rejects_bad_pixels():
+    core = _kernels.native()
+    rc = np.array([[1, 1], [1, 1]], dtype=np.int64)
+    nrm = np.array([[1.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match="twice"):
+        core.edge_chains(rc, nrm, 5, 5, 0.8, 1)
+    with pytest.raises(ValueError, match="outside"):
+        core.edge_chains(np.array([[7, 1]], dtype=np.int64), nrm[:1], 5, 5, 0.8, 1)
+    with pytest.raises(ValueError, match=r"\(M, 2\)"):
+        core.edge_chains(rc, nrm[:1], 5, 5, 0.8, 1)
+
+
+def test_filters_native_is_the_numpy_code():
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(3)
+    for shape in ((1, 1), (1, 9), (9, 1), (37, 53), (240, 320)):
+        g = rng.random(shape)
+        if g.size > 100:  # (a few NaN, inf and huge values)
+            g[g > 0.995], g[g < 0.003], g[(g > 0.5) & (g < 0.502)] = np.nan, np.inf, 1e300
+        for sigma in (0.7, 1.5, 3.3):
+            for order in (0, 1, 2):
+                for axis in (0, 1, -1):
+                    with np.errstate(all="ignore"):
+                        a, b = _both(_ndi.gaussian_filter1d, g, sigma, order, axis)
+                    assert a.shape == b.shape == shape
+                    assert np.array_equal(a, b, equal_nan=True)
+    with pytest.raises(ValueError, match="symmetric"):
+        _ndi.correlate1d_nearest(g, np.array([1.0, 2.0, 3.0]), 0)
+    core = _kernels.native()
+    with pytest.raises(ValueError, match="symmetric"):
+        core.correlate1d(g, np.array([1.0, 2.0, 3.0]), 1, 0)
+    with pytest.raises(ValueError, match="odd"):
+        core.correlate1d(g, np.array([1.0, 1.0]), 1, 0)
+
+
+def _same_arcs(a, b):
+    assert len(a.index) == len(b.index)
+    assert all(np.array_equal(x, y) for x, y in zip(a.index, b.index))
+    assert np.array_equal(a.turning, b.turning) and np.array_equal(a.length, b.length)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.05, 0.1])
+def test_arc_splitter_native_is_the_numpy_code(noise):
+    from geomfit.image.detect.arcs import find_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.params import DetectorParams
+
+    p = DetectorParams()
+    rng = np.random.default_rng(9)
+    n_arcs = 0
+    for img in _images()[:5]:
+        img = img + noise * rng.standard_normal(img.shape)
+        ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+        pieces = find_chains(ep, p).pieces
+        ref, fast = _both(find_arcs, ep, pieces, p)
+        _same_arcs(ref, fast)
+        n_arcs += len(ref.index)
+    assert n_arcs > 50
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 60), st.integers(0, 2**32 - 1), st.sampled_from([0.05, 0.2, 1.0]),
+       st.integers(1, 3), st.integers(1, 10))
+def test_split_kernel_is_split_one(n, seed, rev, window, min_points):
+    """Random walks of the normal angle (corners, reversals, several full turns) cut as
+    :func:`_split_one` cuts them."""
+    from geomfit.image.detect.arcs import _split_one
+
+    rng = np.random.default_rng(seed)
+    phi = np.cumsum(rng.normal(0.0, rng.choice([0.05, 0.4, 2.0]), n)) + rng.choice([0.0, 30.0])
+    s = np.cumsum(rng.uniform(0.0, 1.5, n))
+    want = _split_one(phi, s, 6.0, rev, window, min_points)
+    got = _kernels.split_arcs([(None, phi, s, False, np.nan)], 6.0, rev, window, min_points)
+    assert got == [[(int(a), int(b)) for a, b in want]]
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(0, 300), min_size=1, max_size=30), st.sampled_from([None, 0, 1, 2, 5, 64, 500]),
+       st.integers(0, 2**32 - 1))
+def test_padded_native_is_the_numpy_code(sizes, max_points, seed):
+    from geomfit.image.detect.fits import padded, padded_numpy
+
+    rng = np.random.default_rng(seed)
+    xy = rng.random((1000, 2)) * 400
+    groups = [rng.integers(0, 1000, n) for n in sizes]
+    (pa, wa), (pb, wb) = padded_numpy(groups, xy, max_points), padded(groups, xy, max_points)
+    assert pa.shape == pb.shape and wa.shape == wb.shape
+    assert np.array_equal(pa, pb) and np.array_equal(wa, wb)
+    assert wb.sum() == sum(min(n, max_points) if max_points is not None else n for n in sizes)
+
+
+def test_padded_kernel_checks_indices():
+    core = _kernels.native()
+    xy = np.zeros((4, 2))
+    with pytest.raises(ValueError, match="range"):
+        core.padded(np.array([0, 4], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 5)
+    with pytest.raises(ValueError, match="add up"):
+        core.padded(np.array([0, 1], dtype=np.int64), np.array([3], dtype=np.int64), xy, -1, 5)
+    with pytest.raises(ValueError, match="lmax"):
+        core.padded(np.array([0, 1], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 1)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 300), st.integers(0, 200), st.booleans(), st.sampled_from([0.0, 0.5, 1.0, 3.0, 40.0, np.nan]),
+       st.sampled_from([1.0, 10.0, 1000.0]), st.booleans(), st.integers(0, 2**32 - 1))
+def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid, seed):
+    from geomfit.image import _ndi
+
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * scale
+    qs = None if self_pairs else rng.random((m, 2)) * scale
+    if grid:  # (points on the integer grid: distances exactly r)
+        xy = np.round(xy)
+        qs = None if qs is None else np.round(qs)
+    if n > 3 and seed % 5 == 0:
+        xy[1] = np.nan  # (non-finite points: the NumPy code runs)
+    with np.errstate(invalid="ignore"):
+        a, b = _both(_ndi.pairs_within, xy, r, qs)
+    assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(a, b))
+    if self_pairs and n and r > 0 and not np.isnan(xy).any():
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        assert a[0].size == int(np.triu(d <= r, 1).sum())
+
+
+def test_conic_geometry_native_is_conic_to_ellipse():
+    """Centres, semi-axes, angles and kinds of random conics (every kind), of ellipses of
+    both signs, with NaN / inf entries, zeros and overflowing norms: bitwise those of
+    ``geomfit.models.conic.conic_to_ellipse``."""
+    from geomfit.image.detect.conics import ellipses_of
+    from geomfit.models.conic import conic_to_ellipse, ellipse_to_conic
+
+    rng = np.random.default_rng(0)
+    c = rng.uniform(0, 600, (3000, 2))
+    ax = np.sort(rng.uniform(3, 300, (3000, 2)), 1)[:, ::-1]
+    us = [rng.normal(size=(2000, 6)), rng.normal(size=(2000, 6)) * 10.0 ** rng.integers(-8, 8, (2000, 6)),
+          ellipse_to_conic(c, ax, rng.uniform(-2, 2, 3000), 600.0) * rng.choice([-1, 1], (3000, 1)),
+          np.zeros((0, 6))]
+    u = rng.normal(size=(500, 6))
+    u[rng.random((500, 6)) < 0.2], u[rng.random((500, 6)) < 0.1], u[:5] = np.nan, np.inf, 0.0
+    u[5, 1] = 1e300  # (a norm that overflows: the NumPy code, which rescales)
+    us.append(u)
+    kinds = set()
+    for u in us:
+        with np.errstate(all="ignore"):
+            ref = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), 600.0)
+            got = ellipses_of(u)
+        for x, y in zip(ref, got):
+            assert x.shape == y.shape and x.dtype == y.dtype
+            assert np.array_equal(x, y, equal_nan=True)
+        kinds |= set(ref[3].tolist())
+    assert kinds == {0, 1, 2, 3, 4, 5}  # every ConicType
+    assert _kernels.native().conic_geometry(np.full((1, 6), 1e300), 600.0) is None
+
+
+def test_agreement_native_is_the_numpy_code():
+    """The agreement of every arc with every conic (the arcs' own conics, perturbed ones,
+    random conics of every kind, NaN ones) as the NumPy code computes it."""
+    from geomfit.image.detect.arcs import find_arcs, measure_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.hypotheses import agreement_near, arc_bounds
+    from geomfit.image.detect.params import DetectorParams
+    from geomfit.image.detect.pipeline import resolved
+
+    rng = np.random.default_rng(4)
+    n_agree = 0
+    for img in _images()[:4]:
+        p = resolved(DetectorParams(), img.shape)
+        ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+        arcs = measure_arcs(ep, find_arcs(ep, find_chains(ep, p).pieces, p), p)
+        pre = arc_bounds(arcs.sx, arcs.sn)
+        u_nan = arcs.u.copy()
+        u_nan[::3, 2] = np.nan
+        for u in (arcs.u, arcs.u + rng.normal(0, 1e-3, arcs.u.shape), rng.normal(size=(40, 6)), u_nan):
+            for tol, cosmin in ((1.5, 0.87), (4.0, 0.0)):
+                a, b = _both(agreement_near, u, arcs.sx, arcs.sn, tol, cosmin, 8192, pre)
+                assert a.shape == b.shape and np.array_equal(a, b)
+                n_agree += int((a > 0.5).sum())
+    assert n_agree > 100
+
+
+@pytest.mark.parametrize("shape", [(12, 40), (40,), (50, 1)])
+def test_on_conic_native_is_the_numpy_code(shape):
+    rng = np.random.default_rng(len(shape) + shape[0])
+    p = 40
+    # conics through the region of the points, and random ones
+    u = rng.normal(size=(6, p))
+    u[:, :20] = np.array([1.0, 0.0, 1.0, -200 / 600, -200 / 600, (2 * 200**2 - 150**2) / 600**2])[:, None]
+    u /= np.linalg.norm(u, axis=0)
+    px, py = rng.uniform(0, 400, shape), rng.uniform(0, 400, shape)
+    nx, ny = rng.normal(size=shape), rng.normal(size=shape)
+    for tol in (1.5, rng.uniform(0.5, 30.0, p), np.inf, 0.0):
+        for cosmin in (0.0, 0.87, 1.0):
+            a = on_conic_numpy(u, px, py, nx, ny, tol, cosmin)
+            b = on_conic(u, px, py, nx, ny, tol, cosmin)
+            assert a.shape == b.shape and a.dtype == b.dtype == bool
+            assert np.array_equal(a, b)
+    assert on_conic(u, px, py, nx, ny, 1e6, 0.0).mean() > 0.5  # (the test is not vacuous)
+    # strided views (a transposed u, columns of (P, 2) arrays), as the detector passes them
+    q, nrm = rng.uniform(0, 400, (p, 2)), rng.normal(size=(p, 2))
+    ut = np.ascontiguousarray(u.T).T
+    for tol in (1.5, rng.uniform(0.5, 30.0, p)):
+        a = on_conic_numpy(ut, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol, 0.5)
+        assert np.array_equal(a, on_conic(ut, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol, 0.5))
+        a = on_conic_numpy(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5)
+        assert np.array_equal(a, on_conic(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5))
+
+
+def test_on_conic_kernel_checks_its_buffers():
+    core = _kernels.native()
+    u = np.ones((6, 3))
+    x = np.zeros(3)
+    with pytest.raises(ValueError, match="too short"):
+        core.on_conic(u, x, x, x, x, 2, 3, 1, np.ones(3), 0.5, 600.0)
+    with pytest.raises(ValueError, match=r"\(6, P\)"):
+        core.on_conic(np.ones((5, 3)), x, x, x, x, 1, 0, 1, np.ones(3), 0.5, 600.0)
+
+
+# --- bad input: NaN, inf, constant, tiny and large images never crash the kernels -----------
+
+_values = st.sampled_from([0.0, 0.5, 1.0, np.nan, np.inf, -np.inf, 1e300, -1e300, 1e-300])
+
+
+@st.composite
+def _image(draw):
+    h = draw(st.integers(1, 24))
+    w = draw(st.integers(1, 24))
+    kind = draw(st.sampled_from(["random", "constant", "special"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if kind == "constant":
+        return np.full((h, w), draw(_values))
+    img = rng.random((h, w))
+    if kind == "special":
+        mask = rng.random((h, w)) < 0.2
+        img[mask] = draw(_values)
+    return img
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_image(), st.sampled_from([0.7, 1.5]), st.integers(1, 4))
+def test_kernels_never_crash_on_bad_images(img, sigma, border):
+    with np.errstate(all="ignore"):
+        mag, gx, gy = _gradients(img, sigma)
+        ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, 0.01, 0.02, border)
+    assert (ref is None) == (fast is None)
+    if ref is not None:
+        for x, y in zip(ref, fast):
+            assert np.array_equal(x, y, equal_nan=True)
+        r, c = fast[0], fast[1]
+        assert ((r >= border) & (r < img.shape[0] - border) & (c >= border) & (c < img.shape[1] - border)).all()
+        from geomfit.image.edges import EdgePoints
+
+        nrm = np.stack([fast[3], fast[4]], -1)
+        ep = EdgePoints(np.stack([c, r], -1).astype(float), nrm, fast[2], np.stack([r, c], -1), img.shape)
+        with np.errstate(all="ignore"):
+            _same_chains(edge_chains_numpy(ep, 0.6, 1), edge_chains(ep, 0.6, 1))
+    with np.errstate(all="ignore"):
+        a, b = _both(edge_points, img, sigma, 0.01, 0.02, border=border)
+    _same_edges(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 30), st.integers(1, 8), _values, _values, st.sampled_from([0.0, 0.5, 1.0, np.nan]))
+def test_on_conic_never_crashes(p, k, v, t, cosmin):
+    rng = np.random.default_rng(p * 31 + k)
+    u = rng.normal(size=(6, p))
+    u[rng.random((6, p)) < 0.2] = v
+    px = rng.uniform(-10, 10, (k, p))
+    px[rng.random((k, p)) < 0.3] = v
+    tol = np.full(p, t)
+    with np.errstate(all="ignore"):
+        a = on_conic_numpy(u, px, px, px, px, tol, cosmin)
+        b = on_conic(u, px, px, px, px, tol, cosmin)
+    assert np.array_equal(a, b)
+
+
+@settings(max_examples=80, deadline=None)
+@given(_image(), st.sampled_from([0.5, 1.0, 2.5, 6.0]), st.integers(0, 2), st.integers(0, 1))
+def test_filters_never_crash(img, sigma, order, axis):
+    from geomfit.image import _ndi
+
+    with np.errstate(all="ignore"):
+        a, b = _both(_ndi.gaussian_filter1d, img, sigma, order, axis)
+    assert a.shape == b.shape == img.shape and np.array_equal(a, b, equal_nan=True)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 40), _values, st.integers(0, 2**32 - 1))
+def test_conic_geometry_never_crashes(g, v, seed):
+    from geomfit.image.detect.conics import ellipses_of
+    from geomfit.models.conic import conic_to_ellipse
+
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(g, 6)) * 10.0 ** rng.integers(-3, 3, (g, 6))
+    u[rng.random((g, 6)) < 0.15] = v
+    with np.errstate(all="ignore"):
+        ref = conic_to_ellipse(np.where(np.isfinite(u), u, 0.0), 600.0)
+        got = ellipses_of(u)
+    assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(ref, got))
+
+
+@settings(max_examples=80, deadline=None)
+@given(_image())
+def test_noise_level_native_is_the_numpy_code(img):
+    from geomfit.image.edges import noise_level
+
+    with np.errstate(all="ignore"):
+        a, b = _both(noise_level, img)
+    assert a == b or (np.isnan(a) and np.isnan(b))
+
+
+def test_noise_level_on_scenes():
+    from geomfit.image.edges import noise_level
+
+    rng = np.random.default_rng(2)
+    for img in _images()[:5]:
+        noisy = img + 0.03 * rng.standard_normal(img.shape)
+        a, b = _both(noise_level, noisy)
+        assert a == b and 0.02 < a < 0.04  # (and it estimates the noise)
+
+
+def test_large_image():
+    """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
+    from geomfit.image.synthetic import Shape, render
+
+    img = render((1500, 2000), [Shape("ellipse", 0.8, (1000.0, 750.0), (600.0, 400.0), 0.3)],
+                 background=0.2, supersample=1)
+    img = img + 0.02 * np.random.default_rng(1).standard_normal(img.shape)
+    ref, fast = _both(edge_points, img, 1.5, 0.008, 0.02, noise="auto")
+    _same_edges(ref, fast)
+    _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), 6), edge_chains(ref, np.deg2rad(35.0), 6))
+    assert len(ref) > 3000  # (the ellipse: ~3170 px of perimeter)
