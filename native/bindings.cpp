@@ -194,6 +194,7 @@ static nb::tuple fit_fundamental(CArr x, IArr offsets, std::optional<CArr> w,
 
 NB_MODULE(_core, m) {
   m.doc() = "geomfit's compiled kernels (see docs/architecture.md)";
+  { void bind_features(nb::module_&); bind_features(m); }  // native/feature_bindings.cpp
   m.def("fit_conic", &fit_conic, nb::arg("x"), nb::arg("offsets"), nb::arg("w").none(),
         nb::arg("cov").none(), nb::arg("u0").none(), nb::arg("method"), nb::arg("f0"),
         nb::arg("tol"), nb::arg("max_iter"), nb::arg("init"), nb::arg("stabilized"),

@@ -1,0 +1,364 @@
+// ORB keypoints and descriptors (Rublee, Rabaud, Konolige and Bradski 2011, "ORB: an
+// efficient alternative to SIFT or SURF"): a Gaussian image pyramid, FAST-9 corners
+// (Rosten and Drummond 2006, "Machine learning for high-speed corner detection") with 3 x 3
+// non-maximum suppression, ranked by the Harris measure (Harris and Stephens 1988, "A
+// combined corner and edge detector"), oriented by the intensity centroid (Rosin 1999,
+// "Measuring corner properties"), described by steered BRIEF tests (Calonder, Lepetit,
+// Strecha and Fua 2010, "BRIEF: binary robust independent elementary features") on 5 x 5
+// box means with the learned, decorrelated test pattern of brief_pattern.hpp.
+//
+// Plain C++17, no Python: the binding (native/feature_bindings.cpp) runs it with the GIL
+// released.  Every buffer is float32; non-finite pixels are read as 0 (the Python layer
+// refuses such images before they get here; the kernel only stays memory-safe).
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "geomfit/features/brief_pattern.hpp"
+
+namespace geomfit::features {
+
+struct OrbParams {
+  int n_keypoints = 2000;
+  int n_scales = 5;          // pyramid levels
+  double downscale = 1.2;    // size ratio of consecutive levels
+  double fast_threshold = 0.08;  // FAST: |I(circle) - I(centre)| above this (intensities 0..1)
+  double harris_k = 0.04;
+};
+
+// One pyramid level: pixels row-major, and the affine map of its pixel centres to those of
+// the input image (x0 = ax * x + bx, y0 = ay * y + by).
+struct Level {
+  int w = 0, h = 0;
+  std::vector<float> px;
+  double ax = 1, bx = 0, ay = 1, by = 0;
+  float at(int x, int y) const { return px[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)]; }
+};
+
+struct Keypoint {
+  int x, y, level;     // integer position in its level
+  float response;      // Harris measure
+  float angle;         // intensity-centroid orientation (radians)
+};
+
+// distance from the border below which no keypoint is kept: the orientation disc (radius
+// 15) and the steered tests (radius kPatternRadius + 2 for the 5 x 5 box) fit inside
+inline constexpr int kBorder = 16;
+static_assert(kPatternRadius + 2 < kBorder, "the steered tests must stay inside the image");
+
+// ------------------------------------------------------------------------------- pyramid
+// Gaussian smoothing (sigma = 2 * downscale / 6, truncated at 4 sigma, mirrored borders: the
+// scikit-image / SciPy "reflect" convention) followed by bilinear resampling to
+// ceil(size / downscale), pixel centres aligned.
+inline int reflect_index(int i, int n) {
+  if (n == 1) return 0;
+  while (i < 0 || i >= n) {
+    if (i < 0) i = -i - 1;
+    if (i >= n) i = 2 * n - i - 1;
+  }
+  return i;
+}
+
+inline void gaussian_blur(const Level& in, double sigma, std::vector<float>& out) {
+  const int r = std::max(1, static_cast<int>(4.0 * sigma + 0.5));
+  std::vector<float> k(static_cast<std::size_t>(2 * r + 1));
+  double s = 0;
+  for (int i = -r; i <= r; ++i) s += std::exp(-0.5 * i * i / (sigma * sigma));
+  for (int i = -r; i <= r; ++i)
+    k[static_cast<std::size_t>(i + r)] = static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)) / s);
+  const int w = in.w, h = in.h;
+  const std::size_t W = static_cast<std::size_t>(w);
+  std::vector<float> tmp(in.px.size());
+  std::vector<int> ix(static_cast<std::size_t>(w + 2 * r));
+  for (int x = -r; x < w + r; ++x) ix[static_cast<std::size_t>(x + r)] = reflect_index(x, w);
+  for (int y = 0; y < h; ++y) {
+    const float* row = &in.px[static_cast<std::size_t>(y) * W];
+    float* o = &tmp[static_cast<std::size_t>(y) * W];
+    for (int x = 0; x < w; ++x) {
+      float a = 0;
+      for (int i = 0; i <= 2 * r; ++i) a += k[static_cast<std::size_t>(i)] * row[ix[static_cast<std::size_t>(x + i)]];
+      o[x] = a;
+    }
+  }
+  out.assign(in.px.size(), 0.0f);
+  for (int y = 0; y < h; ++y) {
+    float* o = &out[static_cast<std::size_t>(y) * W];
+    for (int i = -r; i <= r; ++i) {
+      const float kv = k[static_cast<std::size_t>(i + r)];
+      const float* src = &tmp[static_cast<std::size_t>(reflect_index(y + i, h)) * W];
+      for (int x = 0; x < w; ++x) o[x] += kv * src[x];
+    }
+  }
+}
+
+inline Level downsample(const Level& in, double downscale) {
+  Level out;
+  out.w = std::max(1, static_cast<int>(std::ceil(in.w / downscale)));
+  out.h = std::max(1, static_cast<int>(std::ceil(in.h / downscale)));
+  const double rx = static_cast<double>(in.w) / out.w, ry = static_cast<double>(in.h) / out.h;
+  std::vector<float> sm;
+  gaussian_blur(in, 2.0 * downscale / 6.0, sm);
+  out.px.resize(static_cast<std::size_t>(out.w) * static_cast<std::size_t>(out.h));
+  std::vector<int> x0(static_cast<std::size_t>(out.w)), x1(x0.size());
+  std::vector<float> fx(x0.size());
+  for (int x = 0; x < out.w; ++x) {
+    const double sx = std::clamp((x + 0.5) * rx - 0.5, 0.0, static_cast<double>(in.w - 1));
+    const int i0 = std::min(static_cast<int>(sx), in.w - 1);
+    x0[static_cast<std::size_t>(x)] = i0;
+    x1[static_cast<std::size_t>(x)] = std::min(i0 + 1, in.w - 1);
+    fx[static_cast<std::size_t>(x)] = static_cast<float>(sx - i0);
+  }
+  const std::size_t W = static_cast<std::size_t>(in.w);
+  for (int y = 0; y < out.h; ++y) {
+    const double sy = std::clamp((y + 0.5) * ry - 0.5, 0.0, static_cast<double>(in.h - 1));
+    const int j0 = std::min(static_cast<int>(sy), in.h - 1), j1 = std::min(j0 + 1, in.h - 1);
+    const float fy = static_cast<float>(sy - j0);
+    const float* r0 = &sm[static_cast<std::size_t>(j0) * W];
+    const float* r1 = &sm[static_cast<std::size_t>(j1) * W];
+    float* o = &out.px[static_cast<std::size_t>(y) * static_cast<std::size_t>(out.w)];
+    for (int x = 0; x < out.w; ++x) {
+      const std::size_t a = static_cast<std::size_t>(x0[static_cast<std::size_t>(x)]);
+      const std::size_t b = static_cast<std::size_t>(x1[static_cast<std::size_t>(x)]);
+      const float f = fx[static_cast<std::size_t>(x)];
+      const float top = r0[a] + f * (r0[b] - r0[a]);
+      const float bot = r1[a] + f * (r1[b] - r1[a]);
+      o[x] = top + fy * (bot - top);
+    }
+  }
+  // pixel centres: x_in = rx * (x_out + 0.5) - 0.5, composed with the input's own map
+  out.ax = in.ax * rx;
+  out.bx = in.ax * (0.5 * rx - 0.5) + in.bx;
+  out.ay = in.ay * ry;
+  out.by = in.ay * (0.5 * ry - 0.5) + in.by;
+  return out;
+}
+
+// levels while they can hold a keypoint (at least 2 * kBorder + 1 pixels each way)
+inline std::vector<Level> build_pyramid(const double* img, int w, int h, const OrbParams& p) {
+  std::vector<Level> pyr;
+  Level l0;
+  l0.w = w;
+  l0.h = h;
+  l0.px.resize(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
+  for (std::size_t i = 0; i < l0.px.size(); ++i) {
+    const double v = img[i];
+    l0.px[i] = std::isfinite(v) ? static_cast<float>(v) : 0.0f;
+  }
+  pyr.push_back(std::move(l0));
+  for (int s = 1; s < p.n_scales; ++s) {
+    const Level& prev = pyr.back();
+    if (std::min(prev.w, prev.h) / p.downscale < 2 * kBorder + 1) break;
+    pyr.push_back(downsample(prev, p.downscale));
+  }
+  return pyr;
+}
+
+// ------------------------------------------------------------------------------- FAST-9
+// the Bresenham circle of radius 3, clockwise from the top
+inline constexpr int kCircleX[16] = {0, 1, 2, 3, 3, 3, 2, 1, 0, -1, -2, -3, -3, -3, -2, -1};
+inline constexpr int kCircleY[16] = {-3, -3, -2, -1, 0, 1, 2, 3, 3, 3, 2, 1, 0, -1, -2, -3};
+
+// FAST-9 score of pixel (x, y): the largest threshold t for which 9 contiguous circle pixels
+// are all brighter than I + t or all darker than I - t (0 when not a corner at `thr`)
+inline float fast_score(const Level& L, int x, int y, float thr) {
+  const std::size_t W = static_cast<std::size_t>(L.w);
+  const float* c = &L.px[static_cast<std::size_t>(y) * W + static_cast<std::size_t>(x)];
+  const float p = *c;
+  const std::ptrdiff_t sw = static_cast<std::ptrdiff_t>(W);
+  auto ring = [&](int i) { return c[kCircleY[i] * sw + kCircleX[i]]; };
+  // any arc of 9 holds at least two of the four compass pixels
+  const float hi = p + thr, lo = p - thr;
+  const float c0 = ring(0), c4 = ring(4), c8 = ring(8), c12 = ring(12);
+  const int nb = (c0 > hi) + (c4 > hi) + (c8 > hi) + (c12 > hi);
+  const int nd = (c0 < lo) + (c4 < lo) + (c8 < lo) + (c12 < lo);
+  if (nb < 2 && nd < 2) return 0.0f;
+  float d[25];
+  for (int i = 0; i < 16; ++i) d[i] = ring(i) - p;
+  for (int i = 16; i < 25; ++i) d[i] = d[i - 16];
+  float best_b = 0, best_d = 0;  // max over arcs of (min of d) and of (min of -d)
+  for (int s = 0; s < 16; ++s) {
+    float mn = d[s], mx = d[s];
+    for (int i = 1; i < 9; ++i) {
+      mn = std::min(mn, d[s + i]);
+      mx = std::max(mx, d[s + i]);
+    }
+    best_b = std::max(best_b, mn);
+    best_d = std::max(best_d, -mx);
+  }
+  const float score = std::max(best_b, best_d);
+  return score > thr ? score : 0.0f;
+}
+
+// FAST corners of one level, 3 x 3 non-maximum suppressed (a plateau keeps its first pixel in
+// raster order), at least kBorder pixels from the border
+inline void fast_corners(const Level& L, float thr, std::vector<Keypoint>& out, int level) {
+  const int w = L.w, h = L.h;
+  if (w < 2 * kBorder + 1 || h < 2 * kBorder + 1) return;
+  const std::size_t W = static_cast<std::size_t>(w);
+  std::vector<float> score(W * static_cast<std::size_t>(h), 0.0f);
+  for (int y = kBorder - 1; y < h - kBorder + 1; ++y)
+    for (int x = kBorder - 1; x < w - kBorder + 1; ++x)
+      score[static_cast<std::size_t>(y) * W + static_cast<std::size_t>(x)] = fast_score(L, x, y, thr);
+  for (int y = kBorder; y < h - kBorder; ++y) {
+    const float* s = &score[static_cast<std::size_t>(y) * W];
+    for (int x = kBorder; x < w - kBorder; ++x) {
+      const float v = s[x];
+      if (!(v > 0.0f)) continue;
+      const float* up = s - W;
+      const float* dn = s + W;
+      // earlier neighbours (in raster order) must be strictly smaller, later ones not larger
+      if (!(v > up[x - 1] && v > up[x] && v > up[x + 1] && v > s[x - 1])) continue;
+      if (!(v >= s[x + 1] && v >= dn[x - 1] && v >= dn[x] && v >= dn[x + 1])) continue;
+      out.push_back(Keypoint{x, y, level, 0.0f, 0.0f});
+    }
+  }
+}
+
+// ------------------------------------------------------------------------------- Harris
+// det(M) - k tr(M)^2 of the structure tensor M: Sobel derivatives (unnormalized, as SciPy's
+// sobel), products weighted by a Gaussian of sigma 1 truncated at 4 (the window fits inside
+// the level: keypoints lie kBorder from its border)
+inline float harris_response(const Level& L, int x, int y, double k) {
+  static const auto weights = [] {
+    std::array<float, 9> g{};
+    double s = 0;
+    for (int i = -4; i <= 4; ++i) s += std::exp(-0.5 * i * i);
+    for (int i = -4; i <= 4; ++i) g[static_cast<std::size_t>(i + 4)] = static_cast<float>(std::exp(-0.5 * i * i) / s);
+    return g;
+  }();
+  double sxx = 0, sxy = 0, syy = 0;
+  for (int dy = -4; dy <= 4; ++dy) {
+    for (int dx = -4; dx <= 4; ++dx) {
+      const int u = x + dx, v = y + dy;
+      const float gx = (L.at(u + 1, v - 1) - L.at(u - 1, v - 1)) + 2.0f * (L.at(u + 1, v) - L.at(u - 1, v)) +
+                       (L.at(u + 1, v + 1) - L.at(u - 1, v + 1));
+      const float gy = (L.at(u - 1, v + 1) - L.at(u - 1, v - 1)) + 2.0f * (L.at(u, v + 1) - L.at(u, v - 1)) +
+                       (L.at(u + 1, v + 1) - L.at(u + 1, v - 1));
+      const double wgt = static_cast<double>(weights[static_cast<std::size_t>(dx + 4)]) *
+                         weights[static_cast<std::size_t>(dy + 4)];
+      sxx += wgt * gx * gx;
+      sxy += wgt * gx * gy;
+      syy += wgt * gy * gy;
+    }
+  }
+  const double tr = sxx + syy;
+  return static_cast<float>(sxx * syy - sxy * sxy - k * tr * tr);
+}
+
+// ------------------------------------------------------------------------------- orientation
+// the angle of the intensity centroid of the disc of radius 15 (x^2 + y^2 <= 15.5^2)
+inline float centroid_angle(const Level& L, int x, int y) {
+  double m10 = 0, m01 = 0;
+  for (int dy = -15; dy <= 15; ++dy) {
+    const int half = static_cast<int>(std::sqrt(240.25 - dy * dy));
+    const float* row = &L.px[static_cast<std::size_t>(y + dy) * static_cast<std::size_t>(L.w)];
+    double s = 0;
+    for (int dx = -half; dx <= half; ++dx) {
+      const double v = row[x + dx];
+      m10 += dx * v;
+      s += v;
+    }
+    m01 += dy * s;
+  }
+  return static_cast<float>(std::atan2(m01, m10));
+}
+
+// ------------------------------------------------------------------------------- rBRIEF
+// 5 x 5 box sums of a level (borders clamped; only the interior is read)
+inline std::vector<float> box5(const Level& L) {
+  const int w = L.w, h = L.h;
+  const std::size_t W = static_cast<std::size_t>(w);
+  std::vector<float> tmp(L.px.size()), out(L.px.size());
+  for (int y = 0; y < h; ++y) {
+    const float* r = &L.px[static_cast<std::size_t>(y) * W];
+    float* o = &tmp[static_cast<std::size_t>(y) * W];
+    for (int x = 0; x < w; ++x) {
+      float a = 0;
+      for (int i = -2; i <= 2; ++i) a += r[std::clamp(x + i, 0, w - 1)];
+      o[x] = a;
+    }
+  }
+  for (int y = 0; y < h; ++y) {
+    float* o = &out[static_cast<std::size_t>(y) * W];
+    for (int i = -2; i <= 2; ++i) {
+      const float* r = &tmp[static_cast<std::size_t>(std::clamp(y + i, 0, h - 1)) * W];
+      for (int x = 0; x < w; ++x) o[x] += r[x];
+    }
+  }
+  return out;
+}
+
+// the 256 tests of the pattern rotated by `angle` about (x, y): bit i set when the box at
+// the first point of test i is darker than the box at the second (32 bytes, bit i of byte i/8)
+inline void steered_brief(const std::vector<float>& box, int w, int x, int y, float angle,
+                          std::uint8_t* desc) {
+  const double c = std::cos(static_cast<double>(angle)), s = std::sin(static_cast<double>(angle));
+  const std::ptrdiff_t W = w;
+  const float* centre = &box[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)];
+  auto sample = [&](int px, int py) {
+    const long rx = std::lround(c * px - s * py), ry = std::lround(s * px + c * py);
+    return centre[ry * W + rx];
+  };
+  for (int b = 0; b < 32; ++b) {
+    unsigned byte = 0;
+    for (int j = 0; j < 8; ++j) {
+      const int i = 8 * b + j;
+      const std::int8_t* t = kPattern[i];
+      if (sample(t[0], t[1]) < sample(t[2], t[3])) byte |= 1u << j;
+    }
+    desc[b] = static_cast<std::uint8_t>(byte);
+  }
+}
+
+// ------------------------------------------------------------------------------- ORB
+struct OrbResult {
+  std::vector<Keypoint> kp;          // the kept keypoints, strongest first
+  std::vector<double> xy;            // (N, 2) positions in the input image
+  std::vector<std::uint8_t> desc;    // (N, 32)
+};
+
+inline OrbResult orb(const double* img, int w, int h, const OrbParams& p) {
+  OrbResult r;
+  if (w < 2 * kBorder + 1 || h < 2 * kBorder + 1 || p.n_keypoints <= 0) return r;
+  const std::vector<Level> pyr = build_pyramid(img, w, h, p);
+  std::vector<Keypoint> cand;
+  for (std::size_t l = 0; l < pyr.size(); ++l) {
+    const std::size_t first = cand.size();
+    fast_corners(pyr[l], static_cast<float>(p.fast_threshold), cand, static_cast<int>(l));
+    for (std::size_t i = first; i < cand.size(); ++i)
+      cand[i].response = harris_response(pyr[l], cand[i].x, cand[i].y, p.harris_k);
+  }
+  // the strongest n by the Harris measure (NaN-free: pixels are finite); ties by level and
+  // position, so the order is the same on every platform
+  auto stronger = [](const Keypoint& a, const Keypoint& b) {
+    if (a.response != b.response) return a.response > b.response;
+    if (a.level != b.level) return a.level < b.level;
+    if (a.y != b.y) return a.y < b.y;
+    return a.x < b.x;
+  };
+  const std::size_t n = std::min(cand.size(), static_cast<std::size_t>(p.n_keypoints));
+  std::partial_sort(cand.begin(), cand.begin() + static_cast<std::ptrdiff_t>(n), cand.end(), stronger);
+  cand.resize(n);
+  r.kp = std::move(cand);
+  r.xy.resize(2 * n);
+  r.desc.resize(32 * n);
+  std::vector<std::vector<float>> boxes(pyr.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    Keypoint& k = r.kp[i];
+    const std::size_t l = static_cast<std::size_t>(k.level);
+    const Level& L = pyr[l];
+    if (boxes[l].empty()) boxes[l] = box5(L);
+    k.angle = centroid_angle(L, k.x, k.y);
+    steered_brief(boxes[l], L.w, k.x, k.y, k.angle, &r.desc[32 * i]);
+    r.xy[2 * i] = L.ax * k.x + L.bx;
+    r.xy[2 * i + 1] = L.ay * k.y + L.by;
+  }
+  return r;
+}
+
+}  // namespace geomfit::features
