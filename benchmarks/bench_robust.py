@@ -23,6 +23,8 @@ Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outl
    matches; the score is the RMS symmetric epipolar distance of the clicked validation
    correspondences, sqrt(mean_a (d(x2_a, F x1_a)^2 + d(x1_a, F^T x2_a)^2) / 2) (pixels).
    Thresholds t = 1 and 2 px (Sampson) for geomfit, PoseLib and USAC, sqrt(2) t for FM_RANSAC.
+   ``--seeds k``: geomfit's error per pair is the median over the seeds 0 .. k-1 (one seed
+   decides a pair's result more than the estimator does on some pairs: ``plant`` at 1 px).
 3. Conic: ``ransac_conic`` on 200 points (80 on an ellipse of semi-axes 200 x 100 px,
    sigma 0.5 px, 120 uniform clutter points: 60%), threshold 1.5 px; the time per call of
    the native and the Python loop (median over the data sets) and the recall / precision.
@@ -249,10 +251,10 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
 # --- real data -----------------------------------------------------------------------------------
 
 
-def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False) -> list[str]:
+def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False, seeds: int = 1) -> list[str]:
     lines = [
         "## kusvod2: RMS symmetric epipolar distance of the clicked validation points (px), "
-        f"threshold {threshold:g} px",
+        f"threshold {threshold:g} px" + (f"; geomfit: the median over seeds 0-{seeds - 1}" if seeds > 1 else ""),
         "",
     ]
     if not root.is_dir():
@@ -270,11 +272,17 @@ def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False) -> list[s
         if pair is None:
             continue
         x1, x2, v1, v2 = pair
+        def err(run):
+            out = []
+            for sd in range(max(seeds, 1)):
+                rr = run(x1, x2, seed=sd)
+                out.append(sym_epipolar_rms(rr.fit.F if bool(rr.ok) else None, v1, v2))
+            return float(np.median(out))
+
         r = ours(x1, x2, seed=0)
-        vals = [sym_epipolar_rms(r.fit.F if bool(r.ok) else None, v1, v2)]
+        vals = [err(ours)]
         if numpy_loop:
-            rn = geomfit_runner(threshold, backend="numpy")(x1, x2, seed=0)
-            vals.append(sym_epipolar_rms(rn.fit.F if bool(rn.ok) else None, v1, v2))
+            vals.append(err(geomfit_runner(threshold, backend="numpy")))
         for fn in others.values():
             try:
                 vals.append(sym_epipolar_rms(fn(x1, x2), v1, v2))
@@ -301,6 +309,7 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DEFAULT_KUSVOD)
     ap.add_argument("--numpy-loop", action="store_true", help="add geomfit's Python consensus loop")
     ap.add_argument("--repeats", type=int, default=3, help="calls per estimator and data set (fastest kept)")
+    ap.add_argument("--seeds", type=int, default=1, help="kusvod2: geomfit's error as the median over seeds")
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--no-conic", action="store_true")
@@ -313,7 +322,7 @@ def main(argv=None) -> int:
         out += conic(args.trials, args.repeats) + [""]
     if not args.no_real:
         for t in args.real_threshold:
-            out += real(args.data, t, args.numpy_loop) + [""]
+            out += real(args.data, t, args.numpy_loop, args.seeds) + [""]
     print("\n".join(out))
     return 0
 

@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <limits>
 #include <numeric>
+#include <utility>
 #include <vector>
 
 #include "models.hpp"
@@ -143,6 +144,7 @@ template <class M> class Consensus {
     std::vector<Vec<n>> cand;
     std::vector<double> closs;
     std::vector<int> order;
+    std::vector<std::pair<double, int>> top;
     int sidx[16];
     double sample[16 * d];
     Vec<n> sol[M::Kmax];
@@ -173,19 +175,30 @@ template <class M> class Consensus {
       int keep = C;
       const bool msac = o_.scoring == SC_MSAC;
       if (pre && C > o_.preempt_keep) {
-        closs.resize(static_cast<std::size_t>(C));
-        for (int c = 0; c < C; ++c) {
-          if (msac) {
-            closs[static_cast<std::size_t>(c)] = M::msac_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, ts2_, kInf);
-            continue;
-          }
-          M::dist2_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, pre_d2_.data());
-          closs[static_cast<std::size_t>(c)] = loss(pre_d2_.data(), npre_);
-        }
-        std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
-          return less(closs[static_cast<std::size_t>(x)], closs[static_cast<std::size_t>(y)]);
-        });
         keep = static_cast<int>(o_.preempt_keep);
+        if (msac) {
+          // the `keep` best on the subset, ties by index (what a stable sort keeps); a
+          // candidate's sum stops once it exceeds the keep-th best so far
+          top.clear();
+          for (int c = 0; c < C; ++c) {
+            const double bound = static_cast<int>(top.size()) == keep ? top.back().first : kInf;
+            const double l = M::msac_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, ts2_, bound);
+            const std::pair<double, int> e{l, c};
+            if (static_cast<int>(top.size()) == keep && !(e < top.back())) continue;
+            top.insert(std::upper_bound(top.begin(), top.end(), e), e);
+            if (static_cast<int>(top.size()) > keep) top.pop_back();
+          }
+          for (int q = 0; q < keep; ++q) order[static_cast<std::size_t>(q)] = top[static_cast<std::size_t>(q)].second;
+        } else {
+          closs.resize(static_cast<std::size_t>(C));
+          for (int c = 0; c < C; ++c) {
+            M::dist2_cols(cand[static_cast<std::size_t>(c)], pre_ptr_, npre_, pre_d2_.data());
+            closs[static_cast<std::size_t>(c)] = loss(pre_d2_.data(), npre_);
+          }
+          std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
+            return less(closs[static_cast<std::size_t>(x)], closs[static_cast<std::size_t>(y)]);
+          });
+        }
       }
       int j = -1;
       double lj = kInf;
