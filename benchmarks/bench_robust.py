@@ -130,12 +130,12 @@ def geomfit_runner(threshold: float, method: str | None = None, backend: str = "
     return run
 
 
-def _timed(fn, repeats: int):
-    """``(result, seconds)``: the fastest of ``repeats`` calls."""
+def _timed(fn, repeats: int, *args, **kwargs):
+    """``(result, seconds)``: the fastest of ``repeats`` calls ``fn(*args, **kwargs)``."""
     best, out = np.inf, None
     for _ in range(max(repeats, 1)):
         t0 = time.perf_counter()
-        out = fn()
+        out = fn(*args, **kwargs)
         best = min(best, time.perf_counter() - t0)
     return out, best
 
@@ -189,14 +189,14 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
             for k, d in enumerate(datas):  # (every estimator in turn on each data set)
                 x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
                 for name, fn in ours.items():
-                    r, t = _timed(lambda: fn(x1, x2, seed=k), repeats)
+                    r, t = _timed(fn, repeats, x1, x2, seed=k)
                     ts[name].append(t)
                     us[name].append(r.u)
                     tp[name] += np.sum(r.inliers & truth)
                     fp[name] += np.sum(r.inliers & ~truth)
                     fn_[name] += np.sum(~r.inliers & truth)
                 for name, fn in others.items():
-                    f, t = _timed(lambda: fn(x1, x2), repeats)
+                    f, t = _timed(fn, repeats, x1, x2)
                     ts[name].append(t)
                     us[name].append(np.full(9, np.nan) if f is None else fundamental_from_opencv(f, model.f0))
             ref = np.median(ts["opencv USAC_MAGSAC"]) if "opencv USAC_MAGSAC" in ts else np.nan
@@ -238,7 +238,7 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
         truth = np.r_[np.ones(80, bool), np.zeros(120, bool)]
         n_in += 80
         for b in ts:
-            r, dt = _timed(lambda: geomfit.ransac_conic(pts, threshold=1.5, rng=k, backend=b), repeats)
+            r, dt = _timed(geomfit.ransac_conic, repeats, pts, threshold=1.5, rng=k, backend=b)
             ts[b].append(dt)
             tp[b] += int(np.sum(r.inliers & truth))
             fp[b] += int(np.sum(r.inliers & ~truth))
@@ -249,6 +249,15 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
 
 
 # --- real data -----------------------------------------------------------------------------------
+
+
+def _seed_median(run, x1, x2, v1, v2, seeds: int) -> float:
+    """The median over the seeds 0 .. seeds-1 of the validation error of ``run``'s F."""
+    out = []
+    for sd in range(max(seeds, 1)):
+        rr = run(x1, x2, seed=sd)
+        out.append(sym_epipolar_rms(rr.fit.F if bool(rr.ok) else None, v1, v2))
+    return float(np.median(out))
 
 
 def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False, seeds: int = 1) -> list[str]:
@@ -272,17 +281,10 @@ def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False, seeds: in
         if pair is None:
             continue
         x1, x2, v1, v2 = pair
-        def err(run):
-            out = []
-            for sd in range(max(seeds, 1)):
-                rr = run(x1, x2, seed=sd)
-                out.append(sym_epipolar_rms(rr.fit.F if bool(rr.ok) else None, v1, v2))
-            return float(np.median(out))
-
         r = ours(x1, x2, seed=0)
-        vals = [err(ours)]
+        vals = [_seed_median(ours, x1, x2, v1, v2, seeds)]
         if numpy_loop:
-            vals.append(err(geomfit_runner(threshold, backend="numpy")))
+            vals.append(_seed_median(geomfit_runner(threshold, backend="numpy"), x1, x2, v1, v2, seeds))
         for fn in others.values():
             try:
                 vals.append(sym_epipolar_rms(fn(x1, x2), v1, v2))

@@ -38,6 +38,8 @@ GEOMFIT_V4_CMP(>)
 GEOMFIT_V4_CMP(!=)
 GEOMFIT_V4_CMP(==)
 #undef GEOMFIT_V4_CMP
+inline M4 operator<(V4 a, V4 b) { M4 m; for (int k = 0; k < 4; ++k) m.v[k] = a.v[k] < b.v[k]; return m; }
+inline M4 operator|(M4 a, M4 b) { for (int k = 0; k < 4; ++k) a.v[k] = a.v[k] || b.v[k]; return a; }
 inline V4 v4(double a) { return V4{{a, a, a, a}}; }
 inline V4 select(M4 m, V4 a, V4 b) { for (int k = 0; k < 4; ++k) a.v[k] = m.v[k] ? a.v[k] : b.v[k]; return a; }
 inline V4 vsqrt(V4 a) { for (int k = 0; k < 4; ++k) a.v[k] = std::sqrt(a.v[k]); return a; }

@@ -9,12 +9,14 @@
 //   projector(u): the tangent projector (leverages), to_user(u): the caller's coordinates.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
 
 #include "../conic_fit.hpp"
 #include "../fundamental_fit.hpp"
+#include "../simd.hpp"
 #include "minimal.hpp"
 
 namespace geomfit {
@@ -33,6 +35,35 @@ template <int D> struct Points {
     }
   }
 };
+
+// One point's MSAC term min(r^2 / q, ts2), without the division where the point is outside
+// (q = 0: r = 0 gives 0, else ts2; NaN: ts2, as inf would); four points in the lanes of V4
+inline double msac_term(double r, double q, double ts2) {
+  const double r2 = r * r, lim = ts2 * q;
+  return r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
+}
+inline V4 msac_term(V4 r, V4 q, double ts2) {
+  const V4 r2 = r * r, lim = ts2 * q;
+  return select(r2 < lim, r2 / q, select((q > 0.0) | (r2 != 0.0), v4(ts2), v4(0.0)));
+}
+
+// The MSAC sum over the points [0, m): blocks of 32 points, four at a time (`quad(a)`: the
+// terms of points a .. a + 3, each lane summed on its own, the lanes then in a fixed order),
+// the last m mod 4 one at a time (`one(a)`); stopped once the sum exceeds `bound` after a
+// block (the candidate cannot win: the value returned is then >= bound)
+template <class Q, class O> inline double msac_blocks(int m, double bound, Q quad, O one) {
+  double acc = 0.0;
+  const int m4 = m - m % 4;
+  for (int a0 = 0; a0 < m4; a0 += 32) {
+    const int a1 = std::min(m4, a0 + 32);
+    V4 part = v4(0.0);
+    for (int a = a0; a < a1; a += 4) part += quad(a);
+    acc += lane_sum(part);
+    if (acc > bound) return acc;
+  }
+  for (int a = m4; a < m; ++a) acc += one(a);
+  return acc;
+}
 
 struct FundRobust {
   static constexpr int n = 9, d = 4, dof = 7, Kmax = 3;
@@ -71,28 +102,18 @@ struct FundRobust {
     const double* Y = cl[1];
     const double* Xp = cl[2];
     const double* Yp = cl[3];
-    double acc = 0.0;
-    for (int a0 = 0; a0 < m; a0 += 32) {
-      const int a1 = std::min(m, a0 + 32);
-      double part = 0.0;
-      for (int a = a0; a < a1; ++a) {
-        const double l0 = u[0] * Xp[a] + u[1] * Yp[a] + u[2];
-        const double l1 = u[3] * Xp[a] + u[4] * Yp[a] + u[5];
-        const double l2 = u[6] * Xp[a] + u[7] * Yp[a] + u[8];
-        const double m0 = u[0] * X[a] + u[3] * Y[a] + u[6];
-        const double m1 = u[1] * X[a] + u[4] * Y[a] + u[7];
-        const double r = X[a] * l0 + Y[a] * l1 + l2;
-        const double q = l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1;
-        // min(r^2 / q, ts2) without the division where the point is outside (q = 0: r = 0
-        // gives 0, else ts2; NaN: ts2, as inf would)
-        const double r2 = r * r, lim = ts2 * q;
-        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
-      }
-      acc += part;
-      if (acc > bound) return acc;
-    }
-    return acc;
+    auto term = [&](auto x, auto y, auto xp, auto yp) {
+      const auto l0 = u[0] * xp + u[1] * yp + u[2];
+      const auto l1 = u[3] * xp + u[4] * yp + u[5];
+      const auto l2 = u[6] * xp + u[7] * yp + u[8];
+      const auto m0 = u[0] * x + u[3] * y + u[6];
+      const auto m1 = u[1] * x + u[4] * y + u[7];
+      return msac_term(x * l0 + y * l1 + l2, l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1, ts2);
+    };
+    return msac_blocks(m, bound, [&](int a) { return term(load4(X, a), load4(Y, a), load4(Xp, a), load4(Yp, a)); },
+                       [&](int a) { return term(X[a], Y[a], Xp[a], Yp[a]); });
   }
+
 
   // the refit of the points with weights w > 0 by the fundamental method `method`
   // (FundMethodId) from u0, as MinimalSolverEstimator.refit_u does it: those points packed and
@@ -199,22 +220,14 @@ struct ConicRobust {
   static double msac_cols(const Vec<6>& u, const double* const* cl, int m, double ts2, double bound) {
     const double* X = cl[0];
     const double* Y = cl[1];
-    double acc = 0.0;
-    for (int a0 = 0; a0 < m; a0 += 32) {
-      const int a1 = std::min(m, a0 + 32);
-      double part = 0.0;
-      for (int a = a0; a < a1; ++a) {
-        const double g0 = X[a] * u[0] + Y[a] * u[1] + u[3], g1 = X[a] * u[1] + Y[a] * u[2] + u[4];
-        const double q = 4 * (g0 * g0 + g1 * g1);
-        const double r = X[a] * (g0 + u[3]) + Y[a] * (g1 + u[4]) + u[5];
-        const double r2 = r * r, lim = ts2 * q;
-        part += r2 < lim ? r2 / q : (q > 0 || r2 != 0 ? ts2 : 0.0);
-      }
-      acc += part;
-      if (acc > bound) return acc;
-    }
-    return acc;
+    auto term = [&](auto x, auto y) {
+      const auto g0 = x * u[0] + y * u[1] + u[3], g1 = x * u[1] + y * u[2] + u[4];
+      return msac_term(x * (g0 + u[3]) + y * (g1 + u[4]) + u[5], 4 * (g0 * g0 + g1 * g1), ts2);
+    };
+    return msac_blocks(m, bound, [&](int a) { return term(load4(X, a), load4(Y, a)); },
+                       [&](int a) { return term(X[a], Y[a]); });
   }
+
 
   // the refit of the points with weights w > 0 by the conic method `method` (MethodId), as
   // FundRobust::refit
