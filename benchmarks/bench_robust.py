@@ -217,17 +217,25 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
 
 
 def conic(trials: int, repeats: int = 3) -> list[str]:
+    """The oracle: ``ml`` fitted to the true inliers; the points within the threshold of
+    that conic (its band) are what a consensus at this threshold can at best select, so
+    its precision is the one to compare with (clutter points in the band are not
+    separable from inliers by any threshold test)."""
+    from geomfit import ConicModel
+
     lines = [
         "## ransac_conic: 200 points, 60% clutter, sigma 0.5 px, threshold 1.5 px, "
         f"{trials} data sets",
         "",
-        "| loop | time / call (ms, median) | recall | precision |",
-        "| --- | --- | --- | --- |",
+        "| loop | time / call (ms, median) | recall | precision | oracle precision (band of the ML fit "
+        "to the true inliers) | precision - oracle |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     ts = {"native": [], "numpy": []}
     tp = {"native": 0, "numpy": 0}
     fp = {"native": 0, "numpy": 0}
     n_in = 0
+    o_tp = o_fp = 0
     geomfit.ransac_conic(np.random.default_rng(0).uniform(0, 600, (200, 2)), threshold=1.5, rng=0)
     for k in range(trials):
         rng = np.random.default_rng(2000 + k)
@@ -237,14 +245,20 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
                               rng.uniform([50, 100], [550, 400], (120, 2))])
         truth = np.r_[np.ones(80, bool), np.zeros(120, bool)]
         n_in += 80
+        oracle = geomfit.fit(ConicModel(), pts, "ml", weights=truth.astype(float))
+        band = np.abs(np.asarray(oracle.residuals)) <= 1.5
+        o_tp += int(np.sum(band & truth))
+        o_fp += int(np.sum(band & ~truth))
         for b in ts:
             r, dt = _timed(geomfit.ransac_conic, repeats, pts, threshold=1.5, rng=k, backend=b)
             ts[b].append(dt)
             tp[b] += int(np.sum(r.inliers & truth))
             fp[b] += int(np.sum(r.inliers & ~truth))
+    po = o_tp / max(o_tp + o_fp, 1)
     for b in ts:
-        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | "
-                     f"{tp[b] / max(tp[b] + fp[b], 1):.4f} |")
+        pb = tp[b] / max(tp[b] + fp[b], 1)
+        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | {pb:.4f} | {po:.4f} "
+                     f"| {pb - po:+.4f} |")
     return lines
 
 
