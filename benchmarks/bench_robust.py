@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outliers 0.3 0.5]
                                         [--threshold 3] [--numpy-loop] [--repeats 3]
-                                        [--no-synthetic] [--no-real] [--no-conic]
+                                        [--no-synthetic] [--no-real] [--no-conic] [--oracle]
 
 1. Synthetic: the two-planes scene of Kanatani & Sugaya (2007) (geomfit.synth.two_planes_scene, grid chosen
    to give N correspondences, 600 x 600 images, f = 1200 px), Gaussian noise sigma = 1 px on
@@ -213,6 +213,49 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
     return lines
 
 
+# --- oracle ----------------------------------------------------------------------------------------
+
+
+def oracle(sizes, outliers, trials: int, threshold: float) -> list[str]:
+    """EFNS on sets chosen with the truth known (the data and seeds of :func:`synthetic`):
+    the true inliers; the points within ``threshold`` of the true F (the band: what a
+    consensus at this threshold can at best select); the band through ``ransac_fundamental``
+    (its bounded-influence weighting on the best selectable set); ``ransac_fundamental``."""
+    from geomfit.robust.estimators import prepare_sampson, sampson_distances
+    from geomfit.synth.scenes import two_planes_scene
+
+    model = FundamentalModel()
+    lines = ["## Oracle: EFNS on sets chosen with the truth known, two-planes scene, sigma = 1 px, "
+             f"threshold {threshold:g} px, {trials} trials", "",
+             "| N | outliers | clutter in the band (mean) | true inliers | band of the true F "
+             "| ransac_fundamental on the band | ransac_fundamental |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for n in sizes:
+        sc = two_planes_scene(GRIDS[n])
+        for eps in outliers:
+            n_out = int(round(eps * n))
+            out = np.sort(np.random.default_rng(12345).choice(n, n_out, replace=False))
+            truth = np.ones(n, bool)
+            truth[out] = False
+            kcr = float(geomfit.kcr_rms(model, sc.data[truth], sc.u, 1.0))
+            us = [[], [], [], []]
+            clutter = []
+            for k in range(trials):
+                rng = np.random.default_rng(1000 + k)
+                d = sc.data + rng.standard_normal(sc.data.shape)
+                d[out] = rng.uniform(0, 600, (n_out, 4))
+                band = np.abs(sampson_distances(sc.u[None], prepare_sampson(model, d))[0]) <= threshold
+                clutter.append(int(np.sum(band & ~truth)))
+                x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
+                for j, m in enumerate((truth, band)):
+                    us[j].append(geomfit.fit_fundamental(x1, x2, "efns", weights=m.astype(float), errors="nan").u)
+                us[2].append(geomfit.ransac_fundamental(x1[band], x2[band], threshold=threshold, rng=k).u)
+                us[3].append(geomfit.ransac_fundamental(x1, x2, threshold=threshold, rng=k).u)
+            ds = [float(geomfit.rms_bias(np.array(v), sc.u, model)[0]) / kcr for v in us]
+            lines.append(f"| {n} | {eps:.0%} | {np.mean(clutter):.1f} | " + " | ".join(f"{v:.3f}" for v in ds) + " |")
+    return lines
+
+
 # --- conic -----------------------------------------------------------------------------------------
 
 
@@ -329,11 +372,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--no-conic", action="store_true")
+    ap.add_argument("--oracle", action="store_true", help="add the oracle table (D / KCR of EFNS on chosen sets)")
     args = ap.parse_args(argv)
     out = []
     if not args.no_synthetic:
         out += synthetic(args.sizes, args.outliers, args.trials, args.threshold, args.numpy_loop,
                          args.repeats) + [""]
+    if args.oracle:
+        out += oracle(args.sizes, args.outliers, args.trials, args.threshold) + [""]
     if not args.no_conic:
         out += conic(args.trials, args.repeats) + [""]
     if not args.no_real:
