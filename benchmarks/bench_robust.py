@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outliers 0.3 0.5]
                                         [--threshold 3] [--numpy-loop] [--repeats 3]
-                                        [--no-synthetic] [--no-real] [--no-conic]
+                                        [--no-synthetic] [--no-real] [--no-conic] [--oracle]
 
 1. Synthetic: the two-planes scene of Kanatani & Sugaya (2007) (geomfit.synth.two_planes_scene, grid chosen
    to give N correspondences, 600 x 600 images, f = 1200 px), Gaussian noise sigma = 1 px on
@@ -23,6 +23,8 @@ Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outl
    matches; the score is the RMS symmetric epipolar distance of the clicked validation
    correspondences, sqrt(mean_a (d(x2_a, F x1_a)^2 + d(x1_a, F^T x2_a)^2) / 2) (pixels).
    Thresholds t = 1 and 2 px (Sampson) for geomfit, PoseLib and USAC, sqrt(2) t for FM_RANSAC.
+   ``--seeds k``: geomfit's error per pair is the median over the seeds 0 .. k-1 (one seed
+   decides a pair's result more than the estimator does on some pairs: ``plant`` at 1 px).
 3. Conic: ``ransac_conic`` on 200 points (80 on an ellipse of semi-axes 200 x 100 px,
    sigma 0.5 px, 120 uniform clutter points: 60%), threshold 1.5 px; the time per call of
    the native and the Python loop (median over the data sets) and the recall / precision.
@@ -128,12 +130,12 @@ def geomfit_runner(threshold: float, method: str | None = None, backend: str = "
     return run
 
 
-def _timed(fn, repeats: int):
-    """``(result, seconds)``: the fastest of ``repeats`` calls."""
+def _timed(fn, repeats: int, *args, **kwargs):
+    """``(result, seconds)``: the fastest of ``repeats`` calls ``fn(*args, **kwargs)``."""
     best, out = np.inf, None
     for _ in range(max(repeats, 1)):
         t0 = time.perf_counter()
-        out = fn()
+        out = fn(*args, **kwargs)
         best = min(best, time.perf_counter() - t0)
     return out, best
 
@@ -187,14 +189,14 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
             for k, d in enumerate(datas):  # (every estimator in turn on each data set)
                 x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
                 for name, fn in ours.items():
-                    r, t = _timed(lambda: fn(x1, x2, seed=k), repeats)
+                    r, t = _timed(fn, repeats, x1, x2, seed=k)
                     ts[name].append(t)
                     us[name].append(r.u)
                     tp[name] += np.sum(r.inliers & truth)
                     fp[name] += np.sum(r.inliers & ~truth)
                     fn_[name] += np.sum(~r.inliers & truth)
                 for name, fn in others.items():
-                    f, t = _timed(lambda: fn(x1, x2), repeats)
+                    f, t = _timed(fn, repeats, x1, x2)
                     ts[name].append(t)
                     us[name].append(np.full(9, np.nan) if f is None else fundamental_from_opencv(f, model.f0))
             ref = np.median(ts["opencv USAC_MAGSAC"]) if "opencv USAC_MAGSAC" in ts else np.nan
@@ -211,21 +213,72 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
     return lines
 
 
+# --- oracle ----------------------------------------------------------------------------------------
+
+
+def oracle(sizes, outliers, trials: int, threshold: float) -> list[str]:
+    """EFNS on sets chosen with the truth known (the data and seeds of :func:`synthetic`):
+    the true inliers; the points within ``threshold`` of the true F (the band: what a
+    consensus at this threshold can at best select); the band through ``ransac_fundamental``
+    (its bounded-influence weighting on the best selectable set); ``ransac_fundamental``."""
+    from geomfit.robust.estimators import prepare_sampson, sampson_distances
+    from geomfit.synth.scenes import two_planes_scene
+
+    model = FundamentalModel()
+    lines = ["## Oracle: EFNS on sets chosen with the truth known, two-planes scene, sigma = 1 px, "
+             f"threshold {threshold:g} px, {trials} trials", "",
+             "| N | outliers | clutter in the band (mean) | true inliers | band of the true F "
+             "| ransac_fundamental on the band | ransac_fundamental |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for n in sizes:
+        sc = two_planes_scene(GRIDS[n])
+        for eps in outliers:
+            n_out = int(round(eps * n))
+            out = np.sort(np.random.default_rng(12345).choice(n, n_out, replace=False))
+            truth = np.ones(n, bool)
+            truth[out] = False
+            kcr = float(geomfit.kcr_rms(model, sc.data[truth], sc.u, 1.0))
+            us = [[], [], [], []]
+            clutter = []
+            for k in range(trials):
+                rng = np.random.default_rng(1000 + k)
+                d = sc.data + rng.standard_normal(sc.data.shape)
+                d[out] = rng.uniform(0, 600, (n_out, 4))
+                band = np.abs(sampson_distances(sc.u[None], prepare_sampson(model, d))[0]) <= threshold
+                clutter.append(int(np.sum(band & ~truth)))
+                x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])
+                for j, m in enumerate((truth, band)):
+                    us[j].append(geomfit.fit_fundamental(x1, x2, "efns", weights=m.astype(float), errors="nan").u)
+                us[2].append(geomfit.ransac_fundamental(x1[band], x2[band], threshold=threshold, rng=k).u)
+                us[3].append(geomfit.ransac_fundamental(x1, x2, threshold=threshold, rng=k).u)
+            ds = [float(geomfit.rms_bias(np.array(v), sc.u, model)[0]) / kcr for v in us]
+            lines.append(f"| {n} | {eps:.0%} | {np.mean(clutter):.1f} | " + " | ".join(f"{v:.3f}" for v in ds) + " |")
+    return lines
+
+
 # --- conic -----------------------------------------------------------------------------------------
 
 
 def conic(trials: int, repeats: int = 3) -> list[str]:
+    """The oracle: ``ml`` fitted to the true inliers; the points within the threshold of
+    that conic (its band) are what a consensus at this threshold can at best select, so
+    its precision is the one to compare with (clutter points in the band are not
+    separable from inliers by any threshold test)."""
+    from geomfit import ConicModel
+
     lines = [
         "## ransac_conic: 200 points, 60% clutter, sigma 0.5 px, threshold 1.5 px, "
         f"{trials} data sets",
         "",
-        "| loop | time / call (ms, median) | recall | precision |",
-        "| --- | --- | --- | --- |",
+        "| loop | time / call (ms, median) | recall | precision | oracle precision (band of the ML fit "
+        "to the true inliers) | precision - oracle |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     ts = {"native": [], "numpy": []}
     tp = {"native": 0, "numpy": 0}
     fp = {"native": 0, "numpy": 0}
     n_in = 0
+    o_tp = o_fp = 0
     geomfit.ransac_conic(np.random.default_rng(0).uniform(0, 600, (200, 2)), threshold=1.5, rng=0)
     for k in range(trials):
         rng = np.random.default_rng(2000 + k)
@@ -235,24 +288,39 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
                               rng.uniform([50, 100], [550, 400], (120, 2))])
         truth = np.r_[np.ones(80, bool), np.zeros(120, bool)]
         n_in += 80
+        oracle = geomfit.fit(ConicModel(), pts, "ml", weights=truth.astype(float))
+        band = np.abs(np.asarray(oracle.residuals)) <= 1.5
+        o_tp += int(np.sum(band & truth))
+        o_fp += int(np.sum(band & ~truth))
         for b in ts:
-            r, dt = _timed(lambda: geomfit.ransac_conic(pts, threshold=1.5, rng=k, backend=b), repeats)
+            r, dt = _timed(geomfit.ransac_conic, repeats, pts, threshold=1.5, rng=k, backend=b)
             ts[b].append(dt)
             tp[b] += int(np.sum(r.inliers & truth))
             fp[b] += int(np.sum(r.inliers & ~truth))
+    po = o_tp / max(o_tp + o_fp, 1)
     for b in ts:
-        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | "
-                     f"{tp[b] / max(tp[b] + fp[b], 1):.4f} |")
+        pb = tp[b] / max(tp[b] + fp[b], 1)
+        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | {pb:.4f} | {po:.4f} "
+                     f"| {pb - po:+.4f} |")
     return lines
 
 
 # --- real data -----------------------------------------------------------------------------------
 
 
-def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False) -> list[str]:
+def _seed_median(run, x1, x2, v1, v2, seeds: int) -> float:
+    """The median over the seeds 0 .. seeds-1 of the validation error of ``run``'s F."""
+    out = []
+    for sd in range(max(seeds, 1)):
+        rr = run(x1, x2, seed=sd)
+        out.append(sym_epipolar_rms(rr.fit.F if bool(rr.ok) else None, v1, v2))
+    return float(np.median(out))
+
+
+def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False, seeds: int = 1) -> list[str]:
     lines = [
         "## kusvod2: RMS symmetric epipolar distance of the clicked validation points (px), "
-        f"threshold {threshold:g} px",
+        f"threshold {threshold:g} px" + (f"; geomfit: the median over seeds 0-{seeds - 1}" if seeds > 1 else ""),
         "",
     ]
     if not root.is_dir():
@@ -271,10 +339,9 @@ def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False) -> list[s
             continue
         x1, x2, v1, v2 = pair
         r = ours(x1, x2, seed=0)
-        vals = [sym_epipolar_rms(r.fit.F if bool(r.ok) else None, v1, v2)]
+        vals = [_seed_median(ours, x1, x2, v1, v2, seeds)]
         if numpy_loop:
-            rn = geomfit_runner(threshold, backend="numpy")(x1, x2, seed=0)
-            vals.append(sym_epipolar_rms(rn.fit.F if bool(rn.ok) else None, v1, v2))
+            vals.append(_seed_median(geomfit_runner(threshold, backend="numpy"), x1, x2, v1, v2, seeds))
         for fn in others.values():
             try:
                 vals.append(sym_epipolar_rms(fn(x1, x2), v1, v2))
@@ -301,19 +368,23 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DEFAULT_KUSVOD)
     ap.add_argument("--numpy-loop", action="store_true", help="add geomfit's Python consensus loop")
     ap.add_argument("--repeats", type=int, default=3, help="calls per estimator and data set (fastest kept)")
+    ap.add_argument("--seeds", type=int, default=1, help="kusvod2: geomfit's error as the median over seeds")
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--no-conic", action="store_true")
+    ap.add_argument("--oracle", action="store_true", help="add the oracle table (D / KCR of EFNS on chosen sets)")
     args = ap.parse_args(argv)
     out = []
     if not args.no_synthetic:
         out += synthetic(args.sizes, args.outliers, args.trials, args.threshold, args.numpy_loop,
                          args.repeats) + [""]
+    if args.oracle:
+        out += oracle(args.sizes, args.outliers, args.trials, args.threshold) + [""]
     if not args.no_conic:
         out += conic(args.trials, args.repeats) + [""]
     if not args.no_real:
         for t in args.real_threshold:
-            out += real(args.data, t, args.numpy_loop) + [""]
+            out += real(args.data, t, args.numpy_loop, args.seeds) + [""]
     print("\n".join(out))
     return 0
 
