@@ -1,8 +1,11 @@
 """Feature matching and two-view (epipolar) geometry from an image pair.
 
-:func:`match_features`: ORB keypoints (scikit-image), binary descriptors matched by
-Hamming distance with Lowe's ratio test and a mutual-best (cross) check, vectorized as one
-matrix product.  :func:`epipolar_geometry`: the matches, a robust fundamental matrix
+:func:`match_features`: ORB keypoints and binary descriptors (Rublee, Rabaud, Konolige and
+Bradski 2011, "ORB: an efficient alternative to SIFT or SURF"), matched by Hamming distance
+with Lowe's ratio test (Lowe 2004, "Distinctive image features from scale-invariant
+keypoints") and a mutual-best (cross) check.  Two implementations (``backend``): geomfit's
+compiled ORB and popcount matcher (``native/include/geomfit/features``, the default), and
+scikit-image's ``ORB`` with the distances as one float matrix product (the reference).  :func:`epipolar_geometry`: the matches, a robust fundamental matrix
 (:func:`geomfit.ransac_fundamental`), then the optimal refinement on the inliers (``fit_fundamental(method="efns")``: extended FNS, the rank-constrained
 minimizer of the Sampson error, Kanatani & Sugaya (2007) sec. 4.4), the inliers re-selected by the Sampson
 distance of the refined F and refitted once.
@@ -15,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import Status
+from ..errors import InvalidParameterError, Status
 from ._deps import require
 from ._io import ImageError, as_gray
 
-__all__ = ["Matches", "EpipolarResult", "match_features", "epipolar_geometry", "sampson_fundamental"]
+__all__ = ["Matches", "EpipolarResult", "match_features", "epipolar_geometry", "sampson_fundamental",
+           "BACKENDS"]
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,35 @@ class EpipolarResult:
 ORB_OPTIONS = {"n_scales": 5, "fast_threshold": 0.08}
 
 
+#: ``backend`` values of :func:`match_features` / :func:`epipolar_geometry`
+BACKENDS = ("auto", "native", "skimage")
+
+
+def _core_or_none():
+    from .. import _native
+
+    try:
+        return _native.core()
+    except ImportError:
+        return None
+
+
+def _resolve_backend(backend) -> str:
+    """``"auto"`` -> ``"native"`` when the compiled core imports, else ``"skimage"``."""
+    if backend not in BACKENDS:
+        raise InvalidParameterError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "skimage":
+        return backend
+    if _core_or_none() is None:
+        if backend == "native":
+            raise ImportError("backend='native' needs geomfit's compiled extension geomfit._core, "
+                              "which could not be imported (use backend='skimage')")
+        return "skimage"
+    return "native"
+
+
 def _orb(gray: np.ndarray, n_keypoints: int):
+    """scikit-image's ORB: ((N, 2) x, y; (N, 256) bool descriptors)."""
     feature = require("skimage.feature")
     orb = feature.ORB(n_keypoints=n_keypoints, **ORB_OPTIONS)
     try:
@@ -149,16 +181,49 @@ def _orb(gray: np.ndarray, n_keypoints: int):
     return kp[:, ::-1].copy(), np.asarray(orb.descriptors, dtype=bool)
 
 
+#: harris_k of ORB (scikit-image's default, the Harris and Stephens 1988 constant of ORB)
+HARRIS_K = 0.04
+#: pyramid scale factor between levels (ORB's 1.2)
+DOWNSCALE = 1.2
+
+
+def _orb_native(gray: np.ndarray, n_keypoints: int):
+    """geomfit's compiled ORB (GIL released): ((N, 2) x, y; (N, 32) uint8 descriptors)."""
+    xy, desc, _, _, _ = _core_or_none().orb_detect(
+        gray, int(n_keypoints), ORB_OPTIONS["n_scales"], DOWNSCALE, ORB_OPTIONS["fast_threshold"],
+        HARRIS_K)
+    return xy, desc
+
+
+def _nearest_float(d1: np.ndarray, d2: np.ndarray):
+    """Nearest / second nearest of each row of d1 in d2 (bool (N, 256), (M, 256)), and the
+    nearest row of d1 of each of d2: Hamming distances as one product |a| + |b| - 2 a.b."""
+    a = d1.astype(np.float32)
+    b = d2.astype(np.float32)
+    ham = a.sum(1)[:, None] + b.sum(1)[None, :] - 2.0 * (a @ b.T)
+    part = np.argpartition(ham, 1, axis=1)[:, :2]
+    r = np.arange(ham.shape[0])
+    dd = ham[r[:, None], part]
+    order = np.argsort(dd, axis=1)
+    return part[r, order[:, 0]], dd[r, order[:, 0]], dd[r, order[:, 1]], np.argmin(ham, axis=0)
+
+
+def _check_gray(g: np.ndarray, which: str) -> np.ndarray:
+    if not np.isfinite(g).all():
+        raise ImageError(f"{which} has non-finite pixel values (NaN or inf)")
+    return np.ascontiguousarray(g, dtype=np.float64)
+
+
 def match_features(
     image1, image2, *, n_keypoints: int = 2000, max_ratio: float = 0.8, cross_check: bool = True,
-    max_distance: int | None = None,
+    max_distance: int | None = None, backend: str = "auto",
 ) -> Matches:
     """Match ORB features between two images.
 
     Parameters
     ----------
     image1, image2 : array_like or path
-        Any sizes; gray, RGB or RGBA.
+        Any sizes; gray, RGB or RGBA; finite values.
     n_keypoints : int
         Keypoints per image (the strongest by the Harris measure).
     max_ratio : float
@@ -168,45 +233,50 @@ def match_features(
         Keep only mutual best matches.
     max_distance : int, optional
         Largest Hamming distance (of 256 bits) accepted.
+    backend : {"auto", "native", "skimage"}
+        ``"native"``: geomfit's compiled ORB and Hamming matcher (``"auto"`` when the
+        extension imports); ``"skimage"``: scikit-image's ORB and a float matrix product
+        (the reference; needs the ``image`` extra).  The two ORBs are the same algorithm
+        with different details (docs/features.md), so their keypoints differ.
 
     Returns
     -------
     Matches (possibly empty: tiny or featureless images give no keypoints)
     """
-    g1, g2 = as_gray(image1), as_gray(image2)
-    # the two images' ORB in two threads (scikit-image's filters release the GIL:
-    # ~1.3x on 2 cores, the same keypoints)
+    which = _resolve_backend(backend)
+    if isinstance(n_keypoints, bool) or not isinstance(n_keypoints, (int, np.integer)) or n_keypoints < 0:
+        raise InvalidParameterError(f"n_keypoints must be a non-negative integer, got {n_keypoints!r}")
+    g1, g2 = _check_gray(as_gray(image1), "image1"), _check_gray(as_gray(image2), "image2")
+    # the two images in two threads (the compiled ORB and scikit-image's filters release
+    # the GIL)
     from concurrent.futures import ThreadPoolExecutor
 
+    orb = _orb_native if which == "native" else _orb
     with ThreadPoolExecutor(max_workers=2) as pool:
-        f1 = pool.submit(_orb, g1, n_keypoints)
-        f2 = pool.submit(_orb, g2, n_keypoints)
+        f1 = pool.submit(orb, g1, n_keypoints)
+        f2 = pool.submit(orb, g2, n_keypoints)
         (k1, d1), (k2, d2) = f1.result(), f2.result()
     empty = Matches(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), (len(k1), len(k2)))
     if len(k1) < 2 or len(k2) < 2:
         return empty
-    a = d1.astype(np.float32)
-    b = d2.astype(np.float32)
-    # Hamming distance of binary vectors as one product: |a| + |b| - 2 a.b
-    ham = a.sum(1)[:, None] + b.sum(1)[None, :] - 2.0 * (a @ b.T)
-    part = np.argpartition(ham, 1, axis=1)[:, :2]
-    r = np.arange(ham.shape[0])
-    dd = ham[r[:, None], part]
-    order = np.argsort(dd, axis=1)
-    best = part[r, order[:, 0]]
-    d_best = dd[r, order[:, 0]]
-    d_second = dd[r, order[:, 1]]
+    if which == "native":
+        best, d_best, d_second, back = _core_or_none().hamming_match(d1, d2)
+        d_best = d_best.astype(float)
+        d_second = d_second.astype(float)
+    else:
+        best, d_best, d_second, back = _nearest_float(d1, d2)
+    r = np.arange(len(k1))
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(d_second > 0, d_best / d_second, 1.0)
     keep = ratio < max_ratio
     if cross_check:
-        back = np.argmin(ham, axis=0)
         keep &= back[best] == r
     if max_distance is not None:
         keep &= d_best <= max_distance
     i1 = np.flatnonzero(keep)
     i2 = best[keep]
-    return Matches(k1[i1], k2[i2], d_best[keep], ratio[keep], (len(k1), len(k2)))
+    return Matches(k1[i1], k2[i2], np.asarray(d_best[keep], float), np.asarray(ratio[keep], float),
+                   (len(k1), len(k2)))
 
 
 def sampson_fundamental(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
@@ -226,7 +296,7 @@ def sampson_fundamental(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.nda
 def epipolar_geometry(
     image1, image2, *, matches: Matches | None = None, threshold: float = 1.0,
     n_trials: int | None = None, method: str = "efns", rng: np.random.Generator | int | None = 0,
-    n_keypoints: int = 2000, max_ratio: float = 0.8,
+    n_keypoints: int = 2000, max_ratio: float = 0.8, backend: str = "auto",
 ) -> EpipolarResult:
     """Fundamental matrix of an image pair: matches -> robust F -> optimal refinement.
 
@@ -243,6 +313,8 @@ def epipolar_geometry(
     method : str
         Method of the final refinement (:func:`geomfit.fit_fundamental`).
     rng : Generator, int or None
+    n_keypoints, max_ratio, backend
+        Passed to :func:`match_features` (without ``matches``).
 
     Returns
     -------
@@ -256,7 +328,8 @@ def epipolar_geometry(
     from .. import fit_fundamental, ransac_fundamental
 
     if matches is None:
-        matches = match_features(image1, image2, n_keypoints=n_keypoints, max_ratio=max_ratio)
+        matches = match_features(image1, image2, n_keypoints=n_keypoints, max_ratio=max_ratio,
+                                 backend=backend)
     elif not isinstance(matches, Matches):
         raise ImageError("matches must be a geomfit.image.Matches")
     x1, x2 = matches.x1, matches.x2

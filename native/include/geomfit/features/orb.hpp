@@ -8,8 +8,9 @@
 // box means with the learned, decorrelated test pattern of brief_pattern.hpp.
 //
 // Plain C++17, no Python: the binding (native/feature_bindings.cpp) runs it with the GIL
-// released.  Every buffer is float32; non-finite pixels are read as 0 (the Python layer
-// refuses such images before they get here; the kernel only stays memory-safe).
+// released.  Every buffer is float32; non-finite pixels are read as 0 and magnitudes above
+// kMaxPixel as kMaxPixel (the Python layer refuses non-finite images before they get here;
+// the kernel only stays memory-safe and NaN-free).
 #pragma once
 
 #include <algorithm>
@@ -76,14 +77,26 @@ inline void gaussian_blur(const Level& in, double sigma, std::vector<float>& out
   std::vector<float> tmp(in.px.size());
   std::vector<int> ix(static_cast<std::size_t>(w + 2 * r));
   for (int x = -r; x < w + r; ++x) ix[static_cast<std::size_t>(x + r)] = reflect_index(x, w);
+  // columns whose taps all lie inside the row read it directly (the same sums, in the same
+  // order, as through the mirrored index)
+  const int lo = std::min(r, w), hi = std::max(lo, w - r);
+  const float* kk = k.data();
   for (int y = 0; y < h; ++y) {
     const float* row = &in.px[static_cast<std::size_t>(y) * W];
     float* o = &tmp[static_cast<std::size_t>(y) * W];
-    for (int x = 0; x < w; ++x) {
+    auto mirrored = [&](int x) {
       float a = 0;
-      for (int i = 0; i <= 2 * r; ++i) a += k[static_cast<std::size_t>(i)] * row[ix[static_cast<std::size_t>(x + i)]];
+      for (int i = 0; i <= 2 * r; ++i) a += kk[i] * row[ix[static_cast<std::size_t>(x + i)]];
+      o[x] = a;
+    };
+    for (int x = 0; x < lo; ++x) mirrored(x);
+    for (int x = lo; x < hi; ++x) {
+      const float* src = row + (x - r);
+      float a = 0;
+      for (int i = 0; i <= 2 * r; ++i) a += kk[i] * src[i];
       o[x] = a;
     }
+    for (int x = hi; x < w; ++x) mirrored(x);
   }
   out.assign(in.px.size(), 0.0f);
   for (int y = 0; y < h; ++y) {
@@ -138,6 +151,10 @@ inline Level downsample(const Level& in, double downscale) {
   return out;
 }
 
+// the largest pixel magnitude the kernel reads: larger ones are clamped, so that the float
+// sums of the filters, the descriptor's boxes and the Harris products stay finite
+inline constexpr double kMaxPixel = 1e15;
+
 // levels while they can hold a keypoint (at least 2 * kBorder + 1 pixels each way)
 inline std::vector<Level> build_pyramid(const double* img, int w, int h, const OrbParams& p) {
   std::vector<Level> pyr;
@@ -147,7 +164,7 @@ inline std::vector<Level> build_pyramid(const double* img, int w, int h, const O
   l0.px.resize(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
   for (std::size_t i = 0; i < l0.px.size(); ++i) {
     const double v = img[i];
-    l0.px[i] = std::isfinite(v) ? static_cast<float>(v) : 0.0f;
+    l0.px[i] = std::isfinite(v) ? static_cast<float>(std::clamp(v, -kMaxPixel, kMaxPixel)) : 0.0f;
   }
   pyr.push_back(std::move(l0));
   for (int s = 1; s < p.n_scales; ++s) {
@@ -163,35 +180,44 @@ inline std::vector<Level> build_pyramid(const double* img, int w, int h, const O
 inline constexpr int kCircleX[16] = {0, 1, 2, 3, 3, 3, 2, 1, 0, -1, -2, -3, -3, -3, -2, -1};
 inline constexpr int kCircleY[16] = {-3, -3, -2, -1, 0, 1, 2, 3, 3, 3, 2, 1, 0, -1, -2, -3};
 
-// FAST-9 score of pixel (x, y): the largest threshold t for which 9 contiguous circle pixels
-// are all brighter than I + t or all darker than I - t (0 when not a corner at `thr`)
-inline float fast_score(const Level& L, int x, int y, float thr) {
-  const std::size_t W = static_cast<std::size_t>(L.w);
-  const float* c = &L.px[static_cast<std::size_t>(y) * W + static_cast<std::size_t>(x)];
-  const float p = *c;
-  const std::ptrdiff_t sw = static_cast<std::ptrdiff_t>(W);
-  auto ring = [&](int i) { return c[kCircleY[i] * sw + kCircleX[i]]; };
-  // any arc of 9 holds at least two of the four compass pixels
-  const float hi = p + thr, lo = p - thr;
-  const float c0 = ring(0), c4 = ring(4), c8 = ring(8), c12 = ring(12);
-  const int nb = (c0 > hi) + (c4 > hi) + (c8 > hi) + (c12 > hi);
-  const int nd = (c0 < lo) + (c4 < lo) + (c8 < lo) + (c12 < lo);
-  if (nb < 2 && nd < 2) return 0.0f;
-  float d[25];
-  for (int i = 0; i < 16; ++i) d[i] = ring(i) - p;
-  for (int i = 16; i < 25; ++i) d[i] = d[i - 16];
-  float best_b = 0, best_d = 0;  // max over arcs of (min of d) and of (min of -d)
-  for (int s = 0; s < 16; ++s) {
-    float mn = d[s], mx = d[s];
-    for (int i = 1; i < 9; ++i) {
-      mn = std::min(mn, d[s + i]);
-      mx = std::max(mx, d[s + i]);
+// 9 contiguous bits of a circular 16-bit mask: the AND of 9 shifted copies
+inline std::uint32_t arc9(std::uint32_t m) {
+  const std::uint32_t a = m | (m << 16);
+  std::uint32_t r = a;
+  for (int i = 1; i < 9; ++i) r &= a >> i;
+  return static_cast<std::uint32_t>((r & 0xffffu) != 0);
+}
+
+// the FAST-9 segment test of pixels x0 .. x1 - 1 of a row (c: the row; sw: the row stride):
+// is[x] = 1 when 9 contiguous circle pixels i have d_i = I_i - I > thr, or all d_i < -thr.
+// Branch-free, so the compiler vectorizes it across x.
+inline void fast_test_row(const float* c, std::ptrdiff_t sw, int x0, int x1, float thr, std::uint32_t* is) {
+  const float* ring[16];
+  for (int i = 0; i < 16; ++i) ring[i] = c + kCircleY[i] * sw + kCircleX[i];
+  for (int x = x0; x < x1; ++x) {
+    const float p = c[x];
+    std::uint32_t bright = 0, dark = 0;
+    for (int i = 0; i < 16; ++i) {
+      const float d = ring[i][x] - p;
+      bright |= static_cast<std::uint32_t>(d > thr) << i;
+      dark |= static_cast<std::uint32_t>(d < -thr) << i;
     }
-    best_b = std::max(best_b, mn);
-    best_d = std::max(best_d, -mx);
+    is[x] = arc9(bright) | arc9(dark);
   }
-  const float score = std::max(best_b, best_d);
-  return score > thr ? score : 0.0f;
+}
+
+// FAST score of a pixel that passed the segment test (c: the pixel): the sum of absolute
+// differences beyond the threshold of the brighter circle pixels, or of the darker ones,
+// whichever is larger (Rosten and Drummond 2006, sec. 2.3)
+inline float fast_score(const float* c, std::ptrdiff_t sw, float thr) {
+  const float p = *c;
+  float sb = 0, sd = 0;
+  for (int i = 0; i < 16; ++i) {
+    const float d = c[kCircleY[i] * sw + kCircleX[i]] - p;
+    sb += d > thr ? d - thr : 0.0f;
+    sd += d < -thr ? -d - thr : 0.0f;
+  }
+  return std::max(sb, sd);
 }
 
 // FAST corners of one level, 3 x 3 non-maximum suppressed (a plateau keeps its first pixel in
@@ -201,9 +227,16 @@ inline void fast_corners(const Level& L, float thr, std::vector<Keypoint>& out, 
   if (w < 2 * kBorder + 1 || h < 2 * kBorder + 1) return;
   const std::size_t W = static_cast<std::size_t>(w);
   std::vector<float> score(W * static_cast<std::size_t>(h), 0.0f);
-  for (int y = kBorder - 1; y < h - kBorder + 1; ++y)
-    for (int x = kBorder - 1; x < w - kBorder + 1; ++x)
-      score[static_cast<std::size_t>(y) * W + static_cast<std::size_t>(x)] = fast_score(L, x, y, thr);
+  const int x0 = kBorder - 1, x1 = w - kBorder + 1;
+  const std::ptrdiff_t sw = static_cast<std::ptrdiff_t>(W);
+  std::vector<std::uint32_t> is(W);
+  for (int y = kBorder - 1; y < h - kBorder + 1; ++y) {
+    const float* c = &L.px[static_cast<std::size_t>(y) * W];
+    fast_test_row(c, sw, x0, x1, thr, is.data());
+    float* srow = &score[static_cast<std::size_t>(y) * W];
+    for (int x = x0; x < x1; ++x)
+      if (is[static_cast<std::size_t>(x)]) srow[x] = fast_score(c + x, sw, thr);
+  }
   for (int y = kBorder; y < h - kBorder; ++y) {
     const float* s = &score[static_cast<std::size_t>(y) * W];
     for (int x = kBorder; x < w - kBorder; ++x) {
@@ -274,14 +307,18 @@ inline std::vector<float> box5(const Level& L) {
   const int w = L.w, h = L.h;
   const std::size_t W = static_cast<std::size_t>(w);
   std::vector<float> tmp(L.px.size()), out(L.px.size());
+  const int lo = std::min(2, w), hi = std::max(lo, w - 2);
   for (int y = 0; y < h; ++y) {
     const float* r = &L.px[static_cast<std::size_t>(y) * W];
     float* o = &tmp[static_cast<std::size_t>(y) * W];
-    for (int x = 0; x < w; ++x) {
+    auto clamped = [&](int x) {
       float a = 0;
       for (int i = -2; i <= 2; ++i) a += r[std::clamp(x + i, 0, w - 1)];
       o[x] = a;
-    }
+    };
+    for (int x = 0; x < lo; ++x) clamped(x);
+    for (int x = lo; x < hi; ++x) o[x] = (((r[x - 2] + r[x - 1]) + r[x]) + r[x + 1]) + r[x + 2];
+    for (int x = hi; x < w; ++x) clamped(x);
   }
   for (int y = 0; y < h; ++y) {
     float* o = &out[static_cast<std::size_t>(y) * W];
@@ -300,10 +337,13 @@ inline void steered_brief(const std::vector<float>& box, int w, int x, int y, fl
   const double c = std::cos(static_cast<double>(angle)), s = std::sin(static_cast<double>(angle));
   const std::ptrdiff_t W = w;
   const float* centre = &box[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)];
-  auto sample = [&](int px, int py) {
-    const long rx = std::lround(c * px - s * py), ry = std::lround(s * px + c * py);
-    return centre[ry * W + rx];
+  // nearest pixel (halves rounded up), without a library call
+  auto nearest = [](double v) {
+    const double u = v + 0.5;
+    const std::ptrdiff_t t = static_cast<std::ptrdiff_t>(u);
+    return t - (u < static_cast<double>(t));
   };
+  auto sample = [&](int px, int py) { return centre[nearest(s * px + c * py) * W + nearest(c * px - s * py)]; };
   for (int b = 0; b < 32; ++b) {
     unsigned byte = 0;
     for (int j = 0; j < 8; ++j) {
