@@ -1,7 +1,7 @@
 // ORB keypoints and descriptors (Rublee, Rabaud, Konolige and Bradski 2011, "ORB: an
 // efficient alternative to SIFT or SURF"): a Gaussian image pyramid, FAST-9 corners
 // (Rosten and Drummond 2006, "Machine learning for high-speed corner detection") with 3 x 3
-// non-maximum suppression, ranked by the Harris measure (Harris and Stephens 1988, "A
+// non-maximum suppression of their sum-of-absolute-differences score, ranked by the Harris measure (Harris and Stephens 1988, "A
 // combined corner and edge detector"), oriented by the intensity centroid (Rosin 1999,
 // "Measuring corner properties"), described by steered BRIEF tests (Calonder, Lepetit,
 // Strecha and Fua 2010, "BRIEF: binary robust independent elementary features") on 5 x 5
@@ -90,11 +90,12 @@ inline void gaussian_blur(const Level& in, double sigma, std::vector<float>& out
       o[x] = a;
     };
     for (int x = 0; x < lo; ++x) mirrored(x);
-    for (int x = lo; x < hi; ++x) {
-      const float* src = row + (x - r);
-      float a = 0;
-      for (int i = 0; i <= 2 * r; ++i) a += kk[i] * src[i];
-      o[x] = a;
+    // tap by tap over the row (vectorizable), each column's sum in the same order
+    for (int x = lo; x < hi; ++x) o[x] = 0.0f;
+    for (int i = 0; i <= 2 * r; ++i) {
+      const float kv = kk[i];
+      const float* src = row + (i - r);
+      for (int x = lo; x < hi; ++x) o[x] += kv * src[x];
     }
     for (int x = hi; x < w; ++x) mirrored(x);
   }
@@ -220,8 +221,9 @@ inline float fast_score(const float* c, std::ptrdiff_t sw, float thr) {
   return std::max(sb, sd);
 }
 
-// FAST corners of one level, 3 x 3 non-maximum suppressed (a plateau keeps its first pixel in
-// raster order), at least kBorder pixels from the border
+// FAST corners of one level, their scores 3 x 3 non-maximum suppressed (a plateau keeps its
+// first pixel in raster order), at least kBorder pixels from the border.  Design decisions
+// and their measurements: docs/features.md
 inline void fast_corners(const Level& L, float thr, std::vector<Keypoint>& out, int level) {
   const int w = L.w, h = L.h;
   if (w < 2 * kBorder + 1 || h < 2 * kBorder + 1) return;
@@ -253,30 +255,57 @@ inline void fast_corners(const Level& L, float thr, std::vector<Keypoint>& out, 
 }
 
 // ------------------------------------------------------------------------------- Harris
-// det(M) - k tr(M)^2 of the structure tensor M: Sobel derivatives (unnormalized, as SciPy's
-// sobel), products weighted by a Gaussian of sigma 1 truncated at 4 (the window fits inside
-// the level: keypoints lie kBorder from its border)
-inline float harris_response(const Level& L, int x, int y, double k) {
-  static const auto weights = [] {
-    std::array<float, 9> g{};
+// Sobel derivatives of a level (unnormalized, as SciPy's sobel), rows and columns 1 .. n - 2
+// (0 on the outermost ones, which no Harris window reads)
+struct Gradients {
+  std::vector<float> gx, gy;
+};
+
+inline Gradients sobel(const Level& L) {
+  const int w = L.w, h = L.h;
+  const std::size_t W = static_cast<std::size_t>(w);
+  Gradients g;
+  g.gx.assign(L.px.size(), 0.0f);
+  g.gy.assign(L.px.size(), 0.0f);
+  for (int y = 1; y + 1 < h; ++y) {
+    const float* a = &L.px[static_cast<std::size_t>(y - 1) * W];
+    const float* c = a + W;
+    const float* e = c + W;
+    float* ox = &g.gx[static_cast<std::size_t>(y) * W];
+    float* oy = &g.gy[static_cast<std::size_t>(y) * W];
+    for (int x = 1; x + 1 < w; ++x) {
+      ox[x] = (a[x + 1] - a[x - 1]) + 2.0f * (c[x + 1] - c[x - 1]) + (e[x + 1] - e[x - 1]);
+      oy[x] = (e[x - 1] - a[x - 1]) + 2.0f * (e[x] - a[x]) + (e[x + 1] - a[x + 1]);
+    }
+  }
+  return g;
+}
+
+// det(M) - k tr(M)^2 of the structure tensor M at (x, y): the gradients' products weighted
+// by a Gaussian of sigma 1 truncated at 4 (the window fits inside the level: keypoints lie
+// kBorder from its border)
+inline float harris_response(const Gradients& g, int w, int x, int y, double k) {
+  static const auto weights = [] {  // products of float weights: exact in double
+    std::array<float, 9> g1{};
     double s = 0;
     for (int i = -4; i <= 4; ++i) s += std::exp(-0.5 * i * i);
-    for (int i = -4; i <= 4; ++i) g[static_cast<std::size_t>(i + 4)] = static_cast<float>(std::exp(-0.5 * i * i) / s);
-    return g;
+    for (int i = -4; i <= 4; ++i) g1[static_cast<std::size_t>(i + 4)] = static_cast<float>(std::exp(-0.5 * i * i) / s);
+    std::array<double, 81> g2{};
+    for (std::size_t i = 0; i < 9; ++i)
+      for (std::size_t j = 0; j < 9; ++j) g2[9 * i + j] = static_cast<double>(g1[j]) * g1[i];
+    return g2;
   }();
+  const std::size_t W = static_cast<std::size_t>(w);
   double sxx = 0, sxy = 0, syy = 0;
   for (int dy = -4; dy <= 4; ++dy) {
-    for (int dx = -4; dx <= 4; ++dx) {
-      const int u = x + dx, v = y + dy;
-      const float gx = (L.at(u + 1, v - 1) - L.at(u - 1, v - 1)) + 2.0f * (L.at(u + 1, v) - L.at(u - 1, v)) +
-                       (L.at(u + 1, v + 1) - L.at(u - 1, v + 1));
-      const float gy = (L.at(u - 1, v + 1) - L.at(u - 1, v - 1)) + 2.0f * (L.at(u, v + 1) - L.at(u, v - 1)) +
-                       (L.at(u + 1, v + 1) - L.at(u + 1, v - 1));
-      const double wgt = static_cast<double>(weights[static_cast<std::size_t>(dx + 4)]) *
-                         weights[static_cast<std::size_t>(dy + 4)];
-      sxx += wgt * gx * gx;
-      sxy += wgt * gx * gy;
-      syy += wgt * gy * gy;
+    const std::size_t row = static_cast<std::size_t>(y + dy) * W + static_cast<std::size_t>(x - 4);
+    const float* gx = &g.gx[row];
+    const float* gy = &g.gy[row];
+    const double* wr = &weights[static_cast<std::size_t>(9 * (dy + 4))];
+    for (int i = 0; i < 9; ++i) {
+      sxx += wr[i] * gx[i] * gx[i];
+      sxy += wr[i] * gx[i] * gy[i];
+      syy += wr[i] * gy[i] * gy[i];
     }
   }
   const double tr = sxx + syy;
@@ -370,8 +399,10 @@ inline OrbResult orb(const double* img, int w, int h, const OrbParams& p) {
   for (std::size_t l = 0; l < pyr.size(); ++l) {
     const std::size_t first = cand.size();
     fast_corners(pyr[l], static_cast<float>(p.fast_threshold), cand, static_cast<int>(l));
+    if (cand.size() == first) continue;
+    const Gradients g = sobel(pyr[l]);
     for (std::size_t i = first; i < cand.size(); ++i)
-      cand[i].response = harris_response(pyr[l], cand[i].x, cand[i].y, p.harris_k);
+      cand[i].response = harris_response(g, pyr[l].w, cand[i].x, cand[i].y, p.harris_k);
   }
   // the strongest n by the Harris measure (NaN-free: pixels are finite); ties by level and
   // position, so the order is the same on every platform
