@@ -93,14 +93,14 @@ nb::list orb_pyramid(Img img, int n_scales, double downscale) {
   return out;
 }
 
-nb::tuple hamming_match(Desc a, Desc b) {
+nb::tuple hamming_match(Desc a, Desc b, int n_threads) {
   if (a.shape(1) != 32 || b.shape(1) != 32) throw std::invalid_argument("descriptors must be (N, 32) uint8");
   const std::size_t n = a.shape(0), m = b.shape(0);
   if (n > 0x7fffffffu || m > 0x7fffffffu) throw std::invalid_argument("too many descriptors");
   gf::HammingResult r;
   {
     nb::gil_scoped_release release;
-    r = gf::hamming_match(a.data(), n, b.data(), m);
+    r = gf::hamming_match(a.data(), n, b.data(), m, n_threads);
   }
   return nb::make_tuple(to_array(r.best, {n}), to_array(r.d1, {n}), to_array(r.d2, {n}), to_array(r.back, {m}));
 }
@@ -115,7 +115,8 @@ void bind_features(nb::module_& m) {
         "strongest first");
   m.def("orb_pyramid", &orb_pyramid, nb::arg("image"), nb::arg("n_scales"), nb::arg("downscale"),
         "the ORB pyramid: a list of (level (h, w) float32, map (4,): x0 = m0 x + m1, y0 = m2 y + m3)");
-  m.def("hamming_match", &hamming_match, nb::arg("a"), nb::arg("b"),
+  m.def("hamming_match", &hamming_match, nb::arg("a"), nb::arg("b"), nb::arg("n_threads") = 0,
         "nearest neighbours of 256-bit descriptors (N, 32) and (M, 32) uint8: (best (N,), "
-        "d_best (N,), d_second (N,), back (M,): the nearest of each of b in a), int32");
+        "d_best (N,), d_second (N,), back (M,): the nearest of each of b in a), int32; "
+        "n_threads <= 0: every core (the same result for any count)");
 }

@@ -170,6 +170,7 @@ def test_tiny_constant_nan_and_large_images():
         assert len(m) == 0
         res = epipolar_geometry(a, b, backend="native")
         assert not res.ok and np.isnan(res.F).all()
+        assert "too few matches: 0" in res.message and "none: constant, featureless" in res.message
     bad = const.copy()
     bad[10, 10] = np.nan
     with pytest.raises(ImageError, match="non-finite"):

@@ -95,3 +95,18 @@ def test_orb_kernel_rejects_bad_settings():
             core.orb_detect(img, *args)
 
 
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(0, 1200), m=st.integers(0, 300), seed=st.integers(0, 2**32 - 1),
+       bits=st.sampled_from([0.01, 0.5]))
+def test_hamming_same_for_any_thread_count(n, m, seed, bits):
+    """Rows split over threads (blocks of >= 256): the same result for 1 .. 5 threads and
+    for every core (0), ties in the columns included (few set bits: many equal distances)."""
+    rng = np.random.default_rng(seed)
+    a = np.packbits(rng.random((n, 256)) < bits, axis=1, bitorder="little")
+    b = np.packbits(rng.random((m, 256)) < bits, axis=1, bitorder="little")
+    ref = core.hamming_match(a, b, 1)
+    for t in (0, 2, 3, 5):
+        for x, y in zip(ref, core.hamming_match(a, b, t)):
+            np.testing.assert_array_equal(x, y)

@@ -293,6 +293,20 @@ def sampson_fundamental(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.nda
         return np.abs(num) / np.sqrt(den)
 
 
+def _too_few(matches: Matches) -> str:
+    k1, k2 = matches.n_keypoints
+    msg = f"too few matches: {len(matches)}, 8 needed ({k1} and {k2} keypoints"
+    if min(k1, k2) == 0:
+        which = "both images have" if k1 == k2 == 0 else ("image1 has" if k1 == 0 else "image2 has")
+        msg += (f"; {which} none: constant, featureless or smaller than {2 * _ORB_BORDER + 1} x "
+                f"{2 * _ORB_BORDER + 1} px")
+    return msg + ")"
+
+
+#: ORB keeps keypoints this far from the border (native and scikit-image alike)
+_ORB_BORDER = 16
+
+
 def epipolar_geometry(
     image1, image2, *, matches: Matches | None = None, threshold: float = 1.0,
     n_trials: int | None = None, method: str = "efns", rng: np.random.Generator | int | None = 0,
@@ -337,7 +351,7 @@ def epipolar_geometry(
     nan_f = np.full((3, 3), np.nan)
     if n < 8:
         return EpipolarResult(nan_f, matches, np.zeros(n, bool), np.full(n, np.nan), Status.TOO_FEW_POINTS,
-                              note=f"too few matches: {n}, 8 needed")
+                              note=_too_few(matches))
     gen = np.random.default_rng(rng)
     robust = "geomfit.ransac_fundamental"
     kw = {} if n_trials is None else {"max_trials": int(n_trials), "min_trials": min(100, int(n_trials))}
