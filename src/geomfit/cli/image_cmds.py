@@ -75,6 +75,8 @@ def add_parsers(sub) -> None:
     q.add_argument("--threshold", type=float, default=1.0, help="inlier Sampson distance, px (default 1)")
     q.add_argument("--lines", type=int, default=20, help="epipolar lines to draw (default 20)")
     q.add_argument("--seed", type=int, default=0, help="random seed of the robust estimation")
+    q.add_argument("--features", choices=("auto", "native", "skimage"), default="auto",
+                   help="ORB implementation: geomfit's compiled one (auto, native) or scikit-image's")
     q.set_defaults(func=run_epipolar)
 
 
@@ -244,7 +246,7 @@ def run_epipolar(args) -> int:
         raise CliError("--threshold must be positive")
     t0 = time.perf_counter()
     try:
-        res = gi.epipolar_geometry(a, b, threshold=args.threshold, rng=args.seed)
+        res = gi.epipolar_geometry(a, b, threshold=args.threshold, rng=args.seed, backend=args.features)
     except gi.MissingExtraError as exc:
         raise CliError(str(exc)) from None
     elapsed = time.perf_counter() - t0
