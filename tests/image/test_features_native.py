@@ -215,3 +215,41 @@ def test_cross_checked_matches_are_symmetric(pair):
     assert fwd == bwd
     m = match_features(left, right, backend="native")
     assert {(tuple(p), tuple(q)) for p, q in zip(m.x1, m.x2)} <= fwd
+
+
+_NO_SKIMAGE = """
+import sys
+import numpy as np
+
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name == "skimage" or name.startswith("skimage."):
+            raise ImportError("blocked " + name)
+        return None
+
+sys.meta_path.insert(0, Block())
+from geomfit.image import match_features
+from geomfit.image._deps import MissingExtraError
+
+img = np.load(sys.argv[1])
+m = match_features(img, np.ascontiguousarray(np.rot90(img)))
+print(len(m), "skimage" in sys.modules)
+try:
+    match_features(img, img, backend="skimage")
+except MissingExtraError:
+    print("missing")
+"""
+
+
+def test_native_path_needs_no_scikit_image(gray, tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "gray.npy"
+    np.save(path, np.ascontiguousarray(gray))
+    out = subprocess.run([sys.executable, "-c", _NO_SKIMAGE, str(path)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    n, loaded, missing = out.stdout.split()
+    ref = match_features(gray, np.ascontiguousarray(np.rot90(gray)), backend="native")
+    assert int(n) == len(ref) and loaded == "False" and missing == "missing"
