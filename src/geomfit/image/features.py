@@ -5,9 +5,11 @@ Bradski 2011, "ORB: an efficient alternative to SIFT or SURF"), matched by Hammi
 with Lowe's ratio test (Lowe 2004, "Distinctive image features from scale-invariant
 keypoints") and a mutual-best (cross) check.  Two implementations (``backend``): geomfit's
 compiled ORB and popcount matcher (``native/include/geomfit/features``, the default), and
-scikit-image's ``ORB`` with the distances as one float matrix product (the reference).  :func:`epipolar_geometry`: the matches, a robust fundamental matrix
-(:func:`geomfit.ransac_fundamental`), then the optimal refinement on the inliers (``fit_fundamental(method="efns")``: extended FNS, the rank-constrained
-minimizer of the Sampson error, Kanatani & Sugaya (2007) sec. 4.4), the inliers re-selected by the Sampson
+scikit-image's ``ORB`` with the distances as one float matrix product (the reference);
+docs/features.md.  :func:`epipolar_geometry`: the matches, a robust fundamental matrix
+(:func:`geomfit.ransac_fundamental`), then the optimal refinement on the inliers
+(``fit_fundamental(method="efns")``: extended FNS, the rank-constrained minimizer of the
+Sampson error, Kanatani & Sugaya (2007) sec. 4.4), the inliers re-selected by the Sampson
 distance of the refined F and refitted once.
 """
 
