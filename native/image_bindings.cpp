@@ -259,6 +259,35 @@ nb::object diff_medians(Img g) {
   return nb::make_tuple(med, mad);
 }
 
+// ring_many: the grid of a RingQuery (cells' centres cx, cy, cell ids, start, order, the
+// half-diagonal) and E ellipses (centres (E, 2), semi-axes (E, 2), cos, sin of their
+// angles, tolerances) -> (which, idx)
+nb::tuple ring_many(D1 cx, D1 cy, I1 cells, I1 start, I1 order, double half, D2 center, D2 semi, D1 ct, D1 st,
+                    D1 tol) {
+  const std::size_t nc = cells.shape(0), ne = center.shape(0);
+  if (cx.shape(0) != nc || cy.shape(0) != nc) throw std::invalid_argument("cx, cy, cells: one per cell");
+  if (center.shape(1) != 2 || semi.shape(0) != ne || semi.shape(1) != 2 || ct.shape(0) != ne ||
+      st.shape(0) != ne || tol.shape(0) != ne)
+    throw std::invalid_argument("the ellipses' arrays must be (E, 2) and (E,)");
+  const std::int64_t ns = static_cast<std::int64_t>(start.shape(0)), no = static_cast<std::int64_t>(order.shape(0));
+  const std::int64_t* st_ = start.data();
+  for (std::size_t j = 0; j < nc; ++j) {
+    const std::int64_t c = cells.data()[j];
+    if (c < 0 || c + 1 >= ns || st_[c] < 0 || st_[c] > st_[c + 1] || st_[c + 1] > no)
+      throw std::invalid_argument("bad grid");
+  }
+  for (std::int64_t q = 0; q < no; ++q)
+    if (order.data()[q] < 0) throw std::invalid_argument("bad grid");
+  geomfit::image::RingGrid g{cx.data(), cy.data(), cells.data(), st_, order.data(), static_cast<std::int64_t>(nc), half};
+  std::vector<std::int64_t> which, idx;
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::ring_many(g, static_cast<std::int64_t>(ne), center.data(), semi.data(), ct.data(), st.data(),
+                              tol.data(), which, idx);
+  }
+  return nb::make_tuple(to_numpy(which), to_numpy(idx));
+}
+
 }  // namespace
 
 void bind_image(nb::module_& m) {
@@ -286,6 +315,9 @@ void bind_image(nb::module_& m) {
         "arcs' samples against conics (geomfit.image.detect.hypotheses.agreement_near)");
   m.def("diff_medians", &diff_medians, nb::arg("gray"),
         "the medians of the noise estimate (geomfit.image.edges.noise_level)");
+  m.def("ring_many", &ring_many, nb::arg("cx"), nb::arg("cy"), nb::arg("cells"), nb::arg("start"),
+        nb::arg("order"), nb::arg("half"), nb::arg("center"), nb::arg("semi"), nb::arg("ct"), nb::arg("st"),
+        nb::arg("tol"), "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -451,6 +451,24 @@ def test_noise_level_on_scenes():
         assert a == b and 0.02 < a < 0.04  # (and it estimates the noise)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 400), st.integers(0, 60), st.integers(0, 2**32 - 1), st.sampled_from([3.0, 12.0, 40.0]))
+def test_ring_query_native_is_the_numpy_code(n, e, seed, cell):
+    """The points near each ellipse's ring (random points, ellipses of every size and
+    shape, NaN axes, thin ones) as the per-ellipse NumPy queries find them."""
+    from geomfit.image.detect.conics import RingQuery
+
+    rng = np.random.default_rng(seed)
+    rq = RingQuery(rng.uniform(0, 300, (n, 2)), cell=cell)
+    c, s = rng.uniform(-50, 350, (e, 2)), rng.uniform(0.5, 200, (e, 2))
+    s[::7, 1] = np.nan
+    s[1::9, 1] = 1e-3
+    ang, tol = rng.uniform(-3, 3, e), rng.uniform(0.0, 4.0, e)
+    with np.errstate(all="ignore"):
+        (wa, ia), (wb, ib) = _both(rq.many, c, s, ang, tol)
+    assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render

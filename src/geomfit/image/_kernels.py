@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near"]
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near", "ring_many"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -216,3 +216,21 @@ def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, 
     arcs = [_c(pre[k], np.float64) for k in ("lo", "hi", "m", "rho", "sxx", "sxy", "snx", "sny")]
     return mod.agreement_near(*d, _c(ell, np.bool_), *rest, _c(np.asarray(u).T, np.float64), *arcs, float(tol),
                               float(cosmin), float(f0))
+
+
+def ring_many(ring, centers, semis, angles, tols):
+    """:meth:`geomfit.image.detect.conics.RingQuery.many` natively: ``(which, idx)``
+    (None when the kernel is off or there is no ellipse: the caller runs the NumPy code).
+    The angles' cosines and sines are NumPy's, of the whole array (the per-ellipse NumPy
+    code takes them one by one: the same values wherever NumPy's cos and sin are the C
+    library's; elsewhere within an ulp, which the query's margin covers)."""
+    mod = native()
+    if mod is None or len(centers) == 0:
+        return None
+    ang = np.asarray(angles, dtype=np.float64).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        ct, st = np.cos(ang), np.sin(ang)
+    return mod.ring_many(_c(ring.cx, np.float64), _c(ring.cy, np.float64), _c(ring.cells, np.int64),
+                         _c(ring.start, np.int64), _c(ring.order, np.int64), float(ring.half),
+                         _c(centers, np.float64).reshape(-1, 2), _c(semis, np.float64).reshape(-1, 2), _c(ct, np.float64),
+                         _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64))

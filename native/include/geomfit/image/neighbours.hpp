@@ -67,3 +67,46 @@ inline Pairs pairs_within(const double* xy, std::int64_t n, const double* qs, st
 }
 
 }  // namespace geomfit::image
+
+namespace geomfit::image {
+
+// The grid of geomfit.image.detect.conics.RingQuery: the non-empty cells' centres (cx,
+// cy), their index into start (cell ids), start (n_cells_total + 1) and order (the
+// points sorted by cell).
+struct RingGrid {
+  const double *cx, *cy;
+  const std::int64_t *cells, *start, *order;
+  std::int64_t n_cells;
+  double half;  // half-diagonal of a cell (with its margin)
+};
+
+// For each ellipse k (centre, semi-axes a along (ct, st) and c across, tolerance tol):
+// the points of the cells that meet its ring (RingQuery.__call__), ascending; appended
+// to (which, idx) ellipse by ellipse.
+inline void ring_many(const RingGrid& g, std::int64_t ne, const double* center, const double* semi, const double* ct,
+                      const double* st, const double* tol, std::vector<std::int64_t>& which,
+                      std::vector<std::int64_t>& idx) {
+  std::vector<std::int64_t> got;
+  for (std::int64_t k = 0; k < ne; ++k) {
+    const double a = semi[2 * k], c = semi[2 * k + 1];
+    const double b = std::min(a, c);
+    const double t = tol[k] * (1 + 1e-6) / b;  // ring_bounds
+    const double r_lo = std::sqrt(1 + t * t) - t, r_hi = std::sqrt(1 + t * t) + t;
+    const double slack = g.half / b;
+    got.clear();
+    for (std::int64_t j = 0; j < g.n_cells; ++j) {
+      const double dx = g.cx[j] - center[2 * k], dy = g.cy[j] - center[2 * k + 1];
+      const double r = std::hypot((ct[k] * dx + st[k] * dy) / a, (ct[k] * dy - st[k] * dx) / c);
+      if (!(r - slack <= r_hi && r + slack >= r_lo)) continue;
+      const std::int64_t cell = g.cells[j];
+      for (std::int64_t q = g.start[cell]; q < g.start[cell + 1]; ++q) got.push_back(g.order[q]);
+    }
+    std::sort(got.begin(), got.end());
+    for (const std::int64_t i : got) {
+      which.push_back(k);
+      idx.push_back(i);
+    }
+  }
+}
+
+}  // namespace geomfit::image

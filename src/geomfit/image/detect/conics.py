@@ -168,7 +168,11 @@ class RingQuery:
     def many(self, centers: np.ndarray, semis: np.ndarray, angles: np.ndarray, tols: np.ndarray):
         """The queries of ``__call__`` for E ellipses: ``(which, idx)``, the flat pairs
         (ellipse, point index), sorted by ellipse then point.  (One call per ellipse: a
-        cells x ellipses matrix and one sort of all the pairs measured 3x slower.)"""
+        cells x ellipses matrix and one sort of all the pairs measured 3x slower.)  The
+        native kernel (:func:`geomfit.image._kernels.ring_many`) when there is one."""
+        fast = _kernels.ring_many(self, centers, semis, angles, tols)
+        if fast is not None:
+            return fast
         got = [self(centers[k], semis[k], angles[k], float(tols[k])) for k in range(len(centers))]
         if not got:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
