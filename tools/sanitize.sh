@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the native core under AddressSanitizer + UndefinedBehaviorSanitizer and run the
-# native tests (conic and fundamental kernels, including the hypothesis fuzzing) against
+# native tests (conic, fundamental and detector kernels, including the hypothesis fuzzing) against
 # that build.  Run by .ci/run.
 #   tools/sanitize.sh [pytest args...]
 set -euo pipefail
@@ -16,9 +16,10 @@ so=$(ls "$B"/_core*.so | head -1)
 asan=$(gcc -print-file-name=libasan.so)
 ubsan=$(gcc -print-file-name=libubsan.so)
 echo "sanitized core: $so"
-# the native tests (conic and fundamental-matrix kernels, the fuzzing), wherever they live
+# the native tests (conic and fundamental-matrix kernels, the detector's kernels, the
+# fuzzing), wherever they live
 shopt -s nullglob
-tests=(tests/test_native*.py tests/native/test_native*.py)
+tests=(tests/test_native*.py tests/native/test_native*.py tests/image/test_image_kernels.py)
 GEOMFIT_CORE="$so" LD_PRELOAD="$asan:$ubsan" \
   ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 \
   UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
