@@ -20,6 +20,7 @@
 #include "geomfit/image/filters.hpp"
 #include "geomfit/image/fits.hpp"
 #include "geomfit/image/neighbours.hpp"
+#include "geomfit/image/pairs.hpp"
 
 namespace nb = nanobind;
 
@@ -105,6 +106,30 @@ nb::ndarray<nb::numpy, bool> on_conic(S2 u, S1 px, S1 py, S1 nx, S1 ny, std::int
                              out);
   }
   return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
+}
+
+// convex_pairs: x (S, K, 2) arc samples, nin (S, K - 2, 2) inner normals, pair indices
+// ii, jj (P,) into the S arcs -> bool (P,): each arc on the inner side of the other's
+// tangents (geomfit.image.detect.hypotheses.convex_pairs)
+using D3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+nb::ndarray<nb::numpy, bool> convex_pairs(D3 x, D3 nin, I1 ii, I1 jj, double tol) {
+  const std::size_t s = x.shape(0), k = x.shape(1), p = ii.shape(0);
+  if (x.shape(2) != 2 || k < 2 || nin.shape(0) != s || nin.shape(1) != k - 2 || nin.shape(2) != 2)
+    throw std::invalid_argument("x must be (S, K, 2) with K >= 2 and nin (S, K - 2, 2)");
+  if (jj.shape(0) != p) throw std::invalid_argument("ii and jj must have the same length");
+  const std::int64_t* pi = ii.data();
+  const std::int64_t* pj = jj.data();
+  const std::int64_t ns = static_cast<std::int64_t>(s);
+  for (std::size_t q = 0; q < p; ++q)
+    if (pi[q] < 0 || pi[q] >= ns || pj[q] < 0 || pj[q] >= ns) throw std::invalid_argument("pair index out of range");
+  bool* out = new bool[p > 0 ? p : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::convex_pairs(x.data(), nin.data(), static_cast<std::int64_t>(k), pi, pj,
+                                 static_cast<std::int64_t>(p), tol, out);
+  }
+  return nb::ndarray<nb::numpy, bool>(out, {p}, owner);
 }
 
 // correlate1d: a (H, W), odd-length symmetric (sym 1) or antisymmetric (sym -1) weights,
@@ -318,6 +343,8 @@ void bind_image(nb::module_& m) {
   m.def("ring_many", &ring_many, nb::arg("cx"), nb::arg("cy"), nb::arg("cells"), nb::arg("start"),
         nb::arg("order"), nb::arg("half"), nb::arg("center"), nb::arg("semi"), nb::arg("ct"), nb::arg("st"),
         nb::arg("tol"), "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many)");
+  m.def("convex_pairs", &convex_pairs, nb::arg("x"), nb::arg("nin"), nb::arg("ii"), nb::arg("jj"), nb::arg("tol"),
+        "the convexity test of arc pairs (geomfit.image.detect.hypotheses.convex_pairs)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

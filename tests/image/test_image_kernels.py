@@ -480,3 +480,72 @@ def test_large_image():
     _same_edges(ref, fast)
     _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), 6), edge_chains(ref, np.deg2rad(35.0), 6))
     assert len(ref) > 3000  # (the ellipse: ~3170 px of perimeter)
+
+
+def _arc_samples(img):
+    from geomfit.image.detect.arcs import find_arcs, measure_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.params import DetectorParams
+    from geomfit.image.detect.pipeline import resolved
+
+    p = resolved(DetectorParams(), img.shape)
+    ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+    arcs = measure_arcs(ep, find_arcs(ep, find_chains(ep, p).pieces, p), p)
+    x, nrm = arcs.sx, arcs.sn
+    sgn = np.sign(np.sum((x.mean(1)[:, None, :] - x) * nrm, (-1, -2)))
+    return x, (nrm * sgn[:, None, None])[:, 1:-1]
+
+
+def test_convex_pairs_native_is_the_numpy_code():
+    """The convexity test of arc pairs (the arcs of scenes and of coffee, perturbed and
+    NaN samples, every pair) as the chunked NumPy code with its prefilter decides it."""
+    import skimage.data
+
+    from geomfit.image import as_gray
+    from geomfit.image.detect.hypotheses import convex_pairs, convex_pairs_numpy
+
+    rng = np.random.default_rng(3)
+    n_ok = 0
+    for img in _images()[:3] + [as_gray(skimage.data.coffee())[100:300, 150:450]]:
+        x, nin = _arc_samples(img)
+        ii, jj = np.triu_indices(x.shape[0], 1)
+        xn = x + rng.normal(0, 0.3, x.shape)
+        xn[::5, 3] = np.nan
+        for xs, tol in ((x, 1.5), (x, 0.0), (xn, 1.5)):
+            a = convex_pairs_numpy(xs, nin, ii, jj, tol, chunk=977)
+            b = convex_pairs(xs, nin, ii, jj, tol)
+            assert a.dtype == b.dtype == bool and np.array_equal(a, b)
+            n_ok += int(a.sum())
+    assert n_ok > 100
+
+
+def test_convex_pairs_kernel_checks_its_input():
+    mod = _kernels.native()
+    x, nin = np.zeros((3, 6, 2)), np.zeros((3, 4, 2))
+    i1 = np.array([0, 1], dtype=np.int64)
+    assert mod.convex_pairs(x, nin, i1, i1 + 1, 1.5).tolist() == [True, True]
+    assert mod.convex_pairs(x, nin, i1[:0], i1[:0], 1.5).shape == (0,)
+    for bad in ((x, nin, i1, i1 + 2), (x, nin, i1 - 1, i1), (x, nin, i1, i1[:1]), (x, nin[:, :3], i1, i1),
+                (x[:, :1], nin[:, :0], i1, i1)):
+        with pytest.raises(ValueError):
+            mod.convex_pairs(*bad, 1.5)
+
+
+def test_joined_arcs_is_the_concatenation_of_the_arcs():
+    """The index groups of (row, arc) pairs: each row's arcs' points one arc after the
+    other, as np.concatenate of the arcs' index arrays gives them (any arc order)."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.context import Scale
+    from geomfit.image.detect.hypotheses import joined_arcs
+
+    rng = np.random.default_rng(8)
+    index = [rng.integers(0, 500, rng.integers(0, 30)) for _ in range(40)]
+    S = Scale(ep=None, arcs=SimpleNamespace(arcs=SimpleNamespace(index=index)), p=None, cosmin=0.9, sigma=1.5)
+    rows = [rng.permutation(40)[: rng.integers(1, 8)] for _ in range(25)]
+    row = np.concatenate([np.full(r.size, k) for k, r in enumerate(rows)])
+    got = joined_arcs(row, np.concatenate(rows), len(rows), S)
+    assert len(got) == len(rows)
+    for g, r in zip(got, rows):
+        ref = np.concatenate([index[a] for a in r])
+        assert g.dtype == ref.dtype and np.array_equal(g, ref)

@@ -14,7 +14,8 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near", "ring_many"]
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near", "ring_many",
+           "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
 _mod = None
@@ -234,3 +235,13 @@ def ring_many(ring, centers, semis, angles, tols):
                          _c(ring.start, np.int64), _c(ring.order, np.int64), float(ring.half),
                          _c(centers, np.float64).reshape(-1, 2), _c(semis, np.float64).reshape(-1, 2), _c(ct, np.float64),
                          _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64))
+
+
+def convex_pairs(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray, tol: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.hypotheses.convex_pairs` natively (the same booleans;
+    None when the kernel is off or missing)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "convex_pairs") or x.ndim != 3 or x.shape[1] < 2:
+        return None
+    return mod.convex_pairs(_c(x, np.float64), _c(nin, np.float64), _c(ii, np.int64).reshape(-1),
+                            _c(jj, np.int64).reshape(-1), float(tol))

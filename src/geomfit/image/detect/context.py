@@ -57,6 +57,19 @@ class Scale:
         return arc_bounds(self.arcs.sx, self.arcs.sn)
 
     @cached_property
+    def arc_points(self) -> tuple:
+        """``(flat, off)``: the arcs' edge-point indices one arc after the other and the
+        offsets of each arc in them (A + 1,)."""
+        import numpy as np
+
+        index = self.arcs.arcs.index
+        sizes = np.array([g.size for g in index], dtype=np.int64)
+        off = np.zeros(len(index) + 1, dtype=np.int64)
+        np.cumsum(sizes, out=off[1:])
+        flat = np.concatenate(index) if index else np.zeros(0, dtype=np.int64)
+        return flat, off
+
+    @cached_property
     def queries(self) -> tuple[BoxQuery, RingQuery]:
         """The box and ring queries of the edge points (built once per scale)."""
         return BoxQuery(self.ep.xy), RingQuery(self.ep.xy)

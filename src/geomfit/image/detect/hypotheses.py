@@ -34,7 +34,7 @@ from .context import Scale
 from .fits import check_groups, fit_batch, fit_rms, loc_noise, merge_limit, padded
 from .params import budget_warning
 
-__all__ = ["single_arc_seeds", "pair_candidates", "seed_pairs", "adjacent_pairs", "grow",
+__all__ = ["single_arc_seeds", "pair_candidates", "seed_pairs", "convex_pairs", "convex_pairs_numpy", "joined_arcs", "adjacent_pairs", "grow",
            "agreement", "members"]
 
 
@@ -192,7 +192,7 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
     ``grow_rounds`` rounds; where adding them all fails, each alone (the
     ``grow_trials`` best agreeing, longest first).  Returns the grown ``member, u``."""
     A, p, ep = S.arcs, S.p, S.ep
-    index, arc_ss, arc_n = A.arcs.index, A.ss, A.n
+    arc_ss, arc_n = A.ss, A.n
     member, u, ucov = member.copy(), u.copy(), ucov.copy()
     alen = A.arcs.length
     active = np.ones(member.shape[0], dtype=bool)
@@ -210,8 +210,7 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
         idx, new, agr = idx[has], new[has], agr[has]
         if idx.size == 0:
             break
-        groups = [np.concatenate([index[a] for a in np.flatnonzero(member[s] | nw)])
-                  for s, nw in zip(idx, new)]
+        groups = joined_arcs(*np.nonzero(member[idx] | new), idx.size, S)
         pooled = np.sqrt(((member[idx] | new) @ arc_ss) / ((member[idx] | new) @ arc_n))
         okn, un, cn = check_groups(groups, pooled, ep, p, p.min_axis, p.max_axis)
         member[idx[okn]] |= new[okn]
@@ -220,23 +219,34 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
         # where adding everything failed: try each new arc alone (the best agreeing, longest
         # first; all rows at once: one stable sort by row, agreement, length)
         bad = np.flatnonzero(~okn)
-        trials, owner, tpool = [], [], []
         rb, ra = np.nonzero(new[bad])
         srt = np.lexsort((-alen[ra], -agr[bad[rb], ra], rb))
         rb, ra = rb[srt], ra[srt]
         first = np.searchsorted(rb, np.arange(bad.size))
         take = (np.arange(rb.size) - first[rb]) < p.grow_trials
         rb, ra = rb[take], ra[take]
+        # trial t: the arcs of row bad[rb[t]], then the arc ra[t]
+        nbase = member[idx[bad]].sum(-1)
+        _, abase = np.nonzero(member[idx[bad]])
+        bstart = np.cumsum(nbase) - nbase
+        trials = []
+        if rb.size:
+            cnt = nbase[rb] + 1
+            tid = np.repeat(np.arange(rb.size), cnt)
+            pos = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            last = pos == cnt[tid] - 1
+            at = np.minimum(bstart[rb][tid] + pos, abase.size - 1)
+            seq = np.where(last, ra[tid], abase[at] if abase.size else ra[tid])
+            trials = joined_arcs(tid, seq, rb.size, S)
+        owner = list(zip(bad[rb].tolist(), ra.tolist()))
+        tpool = []
         bounds = np.searchsorted(rb, np.arange(bad.size + 1))
-        for j, b in enumerate(bad):
+        for j, b in enumerate(bad):  # (the pooled RMS: sums over each row's arcs as before)
             cand = ra[bounds[j]:bounds[j + 1]]
             if not cand.size:
                 continue
             base = np.flatnonzero(member[idx[b]])
-            base_pts = np.concatenate([index[i] for i in base])
             bss, bn = arc_ss[base].sum(), arc_n[base].sum()
-            trials.extend(np.concatenate([base_pts, index[a]]) for a in cand)
-            owner.extend((b, int(a)) for a in cand)
             tpool.extend(np.sqrt((bss + arc_ss[cand]) / (bn + arc_n[cand])).tolist())
         if trials:
             okt, ut, ct = check_groups(trials, np.array(tpool), ep, p, p.min_axis, p.max_axis)
@@ -253,6 +263,19 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
         else:
             active[idx[bad]] = False
     return member, u
+
+
+def joined_arcs(row: np.ndarray, arc: np.ndarray, n_rows: int, S: Scale) -> list[np.ndarray]:
+    """Index groups of ``n_rows`` hypotheses given as (row, arc) pairs sorted by row: each
+    group the edge-point indices of its arcs, one arc after the other in the order given
+    (what ``np.concatenate([index[a] for a in arcs])`` gives, in a few array operations;
+    every row must have an arc)."""
+    flat, off = S.arc_points
+    lens = off[arc + 1] - off[arc]
+    start = np.repeat(off[arc] - (np.cumsum(lens) - lens), lens)
+    pts = flat[start + np.arange(start.size)]
+    sizes = np.bincount(row, weights=lens, minlength=n_rows).astype(np.int64)
+    return np.split(pts, np.cumsum(sizes)[:-1])
 
 
 def pair_candidates(free: np.ndarray, S: Scale) -> np.ndarray:
@@ -333,26 +356,12 @@ def seed_pairs(seeds: np.ndarray, S: Scale, must: np.ndarray | None = None,
     cen = x.mean(1)
     sgn = np.sign(np.sum((cen[:, None, :] - x) * nrm, (-1, -2)))  # one side per arc
     nin = (nrm * sgn[:, None, None])[:, 1:-1]  # inner normals at the interior samples
-    xt = x[:, 1:-1]
-    # pairs of one polarity, tested in chunks (memory: pairs x tangents x samples)
+    # pairs of one polarity
     ii, jj = np.nonzero(np.triu(sgn[:, None] == sgn[None, :], 1))
     if must is not None:
         keep = must[ii] | must[jj]
         ii, jj = ii[keep], jj[keep]
-
-    def inside(i, j, tk=slice(None), sm=slice(None)):
-        # every sample ``sm`` of arc j inside every tangent ``tk`` of arc i (pairs i, j)
-        diff = x[j][:, None, sm, :] - xt[i][:, tk, None, :]  # (P, k, m, 2)
-        d = np.einsum("pkmc,pkc->pkm", diff, nin[i][:, tk])
-        dist = np.sqrt(np.einsum("pkmc,pkmc->pkm", diff, diff))
-        return (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
-
-    ok = np.zeros(ii.size, dtype=bool)
-    few_t, few_s = slice(None, None, 4), slice(None, None, 5)  # a necessary condition first
-    for lo in range(0, ii.size, p.chunk):
-        i, j = ii[lo : lo + p.chunk], jj[lo : lo + p.chunk]
-        pre = np.flatnonzero(inside(i, j, few_t, few_s) & inside(j, i, few_t, few_s))
-        ok[lo + pre] = inside(i[pre], j[pre]) & inside(j[pre], i[pre])
+    ok = convex_pairs(x, nin, ii, jj, tol, p.chunk)
     ii, jj = ii[ok], jj[ok]
     if ii.size == 0:
         return empty
@@ -374,6 +383,40 @@ def seed_pairs(seeds: np.ndarray, S: Scale, must: np.ndarray | None = None,
     sel = sel[np.argsort(rel[sel], kind="stable")]
     sel = sel[: p.max_pairs if max_pairs is None else max_pairs]
     return np.stack([a[sel], b[sel]], 1), up[sel]
+
+
+def convex_pairs(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray, tol: float,
+                 chunk: int = 4096) -> np.ndarray:
+    """Step 1 of :func:`seed_pairs`: (P,) bool, which arc pairs ``(ii, jj)`` have the
+    samples of each arc on the inner side of every tangent line of the other (within
+    ``tol`` plus 10% of the distance).  ``x`` (S, K, 2): the arcs' samples; ``nin`` (S,
+    K - 2, 2): the inner normals at the interior samples ``x[:, 1:-1]``.  The native kernel
+    (:func:`geomfit.image._kernels.convex_pairs`) when there is one, else
+    :func:`convex_pairs_numpy` (the same booleans)."""
+    fast = _kernels.convex_pairs(x, nin, ii, jj, tol)
+    return fast if fast is not None else convex_pairs_numpy(x, nin, ii, jj, tol, chunk)
+
+
+def convex_pairs_numpy(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray, tol: float,
+                       chunk: int = 4096) -> np.ndarray:
+    """:func:`convex_pairs` in NumPy (the reference of the native kernel), in chunks of
+    ``chunk`` pairs (memory: pairs x tangents x samples)."""
+    xt = x[:, 1:-1]
+
+    def inside(i, j, tk=slice(None), sm=slice(None)):
+        # every sample ``sm`` of arc j inside every tangent ``tk`` of arc i (pairs i, j)
+        diff = x[j][:, None, sm, :] - xt[i][:, tk, None, :]  # (P, k, m, 2)
+        d = np.einsum("pkmc,pkc->pkm", diff, nin[i][:, tk])
+        dist = np.sqrt(np.einsum("pkmc,pkmc->pkm", diff, diff))
+        return (d >= -(tol + 0.1 * dist)).all(-1).all(-1)
+
+    ok = np.zeros(ii.size, dtype=bool)
+    few_t, few_s = slice(None, None, 4), slice(None, None, 5)  # a necessary condition first
+    for lo in range(0, ii.size, chunk):
+        i, j = ii[lo : lo + chunk], jj[lo : lo + chunk]
+        pre = np.flatnonzero(inside(i, j, few_t, few_s) & inside(j, i, few_t, few_s))
+        ok[lo + pre] = inside(i[pre], j[pre]) & inside(j[pre], i[pre])
+    return ok
 
 
 def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
