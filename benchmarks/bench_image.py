@@ -3,7 +3,7 @@
 Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 0]
                                        [--jobs 1] [--list] [--no-timing] [--variant V]
                                        [--dots R] [--min-axis M] [--texture N]
-                                       [--photos]
+                                       [--photos] [--big-scene N] [--many N]
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
@@ -32,6 +32,14 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
   (``gaussian_filter(noise, 3)`` rescaled to 0.25 contrast), detected in a fresh process:
   wall and CPU time, peak memory (RSS) and the budget warnings (``DetectorParams``'s
   ``max_pair_tests``, ``max_pair_fits``).
+* ``--big-scene N``: a realistic N x N scene (:func:`big_scene`: 20-30 ellipses of
+  semi-major axes 20-400 px among 40-80 clutter polygons and 5-10 occluders, noise 0.02),
+  rendered here and detected in a fresh process: wall and CPU time, peak memory (RSS of
+  the detecting process, which loads the image from a file) and the budget warnings.
+* ``--many N``: ``detect_ellipses_many`` on N synthetic scenes in a list, one worker
+  (``n_jobs=1``, in this process) against every core (``n_jobs=None``), alternated, best
+  of ``--repeat``; and ``geomfit detect`` on a folder of the same scenes as 8-bit PNGs
+  with ``--jobs 1`` and ``--jobs 0`` (every core), as fresh processes.
 * ``--photos``: the scikit-image photographs as PNG and saved as JPEG at quality 90 and
   75 (Pillow): detections per image in each form, and how many of the JPEG detections
   match none of the PNG ones (centre within 2 px and semi-axes within 5%); as a control,
@@ -163,11 +171,21 @@ def main(argv=None) -> int:
     ap.add_argument("--min-axis", type=float, default=None, help="detect_ellipses(min_axis=...)")
     ap.add_argument("--texture", type=int, default=0, metavar="N",
                     help="time and peak memory on an N x N smooth random texture (fresh process)")
+    ap.add_argument("--big-scene", type=int, default=0, metavar="N",
+                    help="time and peak memory on a realistic N x N synthetic scene (fresh process)")
+    ap.add_argument("--many", type=int, default=0, metavar="N",
+                    help="detect_ellipses_many / geomfit detect on N scenes: one worker against every core")
     ap.add_argument("--photos", action="store_true", help="the skimage.data photographs: PNG vs JPEG 90 / 75")
     args = ap.parse_args(argv)
 
     if args.texture:
         texture(args.texture)
+        return 0
+    if args.big_scene:
+        big_scene(args.big_scene)
+        return 0
+    if args.many:
+        many(args.many, args.repeat)
         return 0
     if args.photos:
         photos()
@@ -279,6 +297,84 @@ def texture(n: int) -> None:
           f"{float(rss):.2f} GB (targets at 2000 x 2000: <= 10 s, <= 1.5 GB); {nw} budget warning(s)")
     for line in lines[1:]:
         print("  warning:", line)
+
+
+BIG = """
+import resource, sys, time, warnings
+import numpy as np
+img = np.load(sys.argv[1])
+from geomfit.image import detect_ellipses
+t, c = time.perf_counter(), time.process_time()
+with warnings.catch_warnings(record=True) as w:
+    warnings.simplefilter("always")
+    found = detect_ellipses(img)
+print(len(found), time.perf_counter() - t, time.process_time() - c,
+      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, len(w))
+for x in w:
+    print(str(x.message))
+"""
+
+
+def big_scene(n: int, seed: int = 0) -> None:
+    """A realistic n x n scene (many ellipses, clutter, occluders), detected in a fresh
+    process."""
+    import os
+    import tempfile
+
+    from geomfit.image.synthetic import random_scene
+
+    sc = random_scene(seed, shape=(n, n), n_ellipses=(20, 30), n_clutter=(40, 80), n_occluders=(5, 10),
+                      axis_range=(20.0, 400.0), supersample=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scene.npy")
+        np.save(path, sc.image)
+        out = subprocess.run([sys.executable, "-c", BIG, path], capture_output=True, text=True)
+    if out.returncode != 0:
+        print(f"scene {n} x {n}: failed (exit {out.returncode}): {out.stderr.strip()[-500:]}")
+        return
+    lines = out.stdout.strip().splitlines()
+    k, wall, cpu, rss, nw = lines[0].split()
+    n90 = sum(t.visible_deg >= 90 for t in sc.ellipses)
+    print(f"scene {n} x {n} ({len(sc.ellipses)} ellipses, {n90} with >= 90 deg visible): {k} detections, "
+          f"wall {float(wall):.1f} s, CPU {float(cpu):.1f} s, peak RSS {float(rss):.2f} GB (target at "
+          f"4000 x 4000: <= 2 GB); {nw} budget warning(s)")
+    for line in lines[1:]:
+        print("  warning:", line)
+
+
+def many(n: int, repeat: int) -> None:
+    """detect_ellipses_many and ``geomfit detect FOLDER`` on n synthetic scenes: one
+    worker against every core, in the same run."""
+    import os
+    import tempfile
+
+    from PIL import Image
+
+    from geomfit.image import detect_ellipses_many
+    from geomfit.image.many import resolve_jobs
+    from geomfit.image.synthetic import random_scene
+
+    imgs = [random_scene(s).image for s in range(n)]
+    cores = resolve_jobs(None, n)
+    one = all_ = np.inf
+    for _ in range(repeat):
+        one = min(one, best_time(lambda: detect_ellipses_many(imgs, n_jobs=1), 1))
+        all_ = min(all_, best_time(lambda: detect_ellipses_many(imgs, n_jobs=None), 1))
+    print(f"detect_ellipses_many, {n} scenes: n_jobs=1 {one:.2f} s, n_jobs=None ({cores} workers) "
+          f"{all_:.2f} s: {one / all_:.2f} x")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, im in enumerate(imgs):
+            Image.fromarray((np.clip(im, 0, 1) * 255).round().astype(np.uint8)).save(os.path.join(tmp, f"s{k:03d}.png"))
+        cli = [sys.executable, "-m", "geomfit", "detect", tmp, "--out", os.path.join(tmp, "out.csv")]
+        t1 = t0 = np.inf
+        for _ in range(repeat):
+            for jobs in ("1", "0"):
+                t = time.perf_counter()
+                subprocess.run(cli + ["--jobs", jobs], capture_output=True, check=True)
+                dt = time.perf_counter() - t
+                t1, t0 = (min(t1, dt), t0) if jobs == "1" else (t1, min(t0, dt))
+    print(f"geomfit detect FOLDER ({n} PNGs), fresh process: --jobs 1 {t1:.2f} s, --jobs 0 {t0:.2f} s: "
+          f"{t1 / t0:.2f} x")
 
 
 #: the 20 scikit-image photographs of ``--photos`` (those bundled with it)
