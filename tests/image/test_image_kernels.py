@@ -549,3 +549,59 @@ def test_joined_arcs_is_the_concatenation_of_the_arcs():
     for g, r in zip(got, rows):
         ref = np.concatenate([index[a] for a in r])
         assert g.dtype == ref.dtype and np.array_equal(g, ref)
+
+
+def test_group_medians_are_numpy_medians():
+    """The medians of many index groups at once: np.median of each (odd and even sizes,
+    ties, NaN, empty groups)."""
+    import warnings
+
+    from geomfit.image.detect.arcs import group_medians
+
+    rng = np.random.default_rng(2)
+    vals = np.round(rng.normal(size=300), 1)
+    vals[7] = np.nan
+    groups = [rng.integers(0, 300, rng.integers(0, 40)) for _ in range(200)] + [np.array([7, 1])]
+    got = group_medians(vals, groups)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ref = np.array([np.median(vals[g]) for g in groups])
+    assert np.array_equal(got, ref, equal_nan=True)
+    assert group_medians(vals, []).shape == (0,)
+
+
+def test_chain_ends_are_the_per_chain_tangents():
+    """The chain ends of join_chains, all at once, as _end_tangent gives them one by one
+    (chains of 1-30 points, coincident points)."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.chains import _chain_ends, _end_tangent
+
+    rng = np.random.default_rng(6)
+    xy = np.round(rng.uniform(0, 20, (400, 2)), 0)
+    ep = SimpleNamespace(xy=xy, normal=rng.normal(size=(400, 2)))
+    chains = [rng.integers(0, 400, rng.integers(1, 30)) for _ in range(150)] + [np.array([5, 5, 5])]
+    for k in (1, 4, 40):
+        pos, tan, nrm = _chain_ends(ep, chains, k)
+        for c, ch in enumerate(chains):
+            p = xy[ch]
+            assert np.array_equal(pos[2 * c], p[0]) and np.array_equal(pos[2 * c + 1], p[-1])
+            assert np.array_equal(tan[2 * c], _end_tangent(p[::-1], k))
+            assert np.array_equal(tan[2 * c + 1], _end_tangent(p, k))
+            assert np.array_equal(nrm[2 * c], ep.normal[ch[0]]) and np.array_equal(nrm[2 * c + 1], ep.normal[ch[-1]])
+
+
+@pytest.mark.parametrize("k", [1, 2, 5, 12, 40])
+def test_arc_samples_are_the_linspace_samples(k):
+    """The arcs' samples, all at once, at round(linspace(0, n - 1, k)) of each arc."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.arcs import arc_samples
+
+    rng = np.random.default_rng(k)
+    ep = SimpleNamespace(xy=rng.normal(size=(500, 2)), normal=rng.normal(size=(500, 2)))
+    index = [rng.integers(0, 500, rng.integers(1, 300)) for _ in range(120)]
+    sx, sn = arc_samples(SimpleNamespace(index=index), ep, k)
+    for i, g in enumerate(index):
+        j = g[np.linspace(0, g.size - 1, k).round().astype(int)]
+        assert np.array_equal(sx[i], ep.xy[j]) and np.array_equal(sn[i], ep.normal[j])

@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
     from .params import DetectorParams
 
-__all__ = ["Arcs", "ArcSet", "split_arcs", "find_arcs", "keep_small_loops", "measure_arcs"]
+__all__ = ["Arcs", "ArcSet", "split_arcs", "group_medians", "find_arcs", "keep_small_loops", "measure_arcs"]
 
 
 @dataclass(frozen=True)
@@ -130,11 +130,10 @@ def split_arcs(
     # median gradient magnitude, radians) is too large have their normals smoothed and
     # their reversal limit raised
     rev = np.full(len(chains), np.nan)  # (nan: max_reversal)
-    if ep.grad_noise > 0 and reversal_nsig > 0:
-        for i, ch in enumerate(chains):
-            sphi = ep.grad_noise / max(float(np.median(ep.strength[ch])), 1e-12)
-            if reversal_nsig * sphi > max_reversal:
-                rev[i] = max(max_reversal, reversal_nsig * phi_factor * sphi)
+    if ep.grad_noise > 0 and reversal_nsig > 0 and chains:
+        sphi = ep.grad_noise / np.maximum(group_medians(ep.strength, chains), 1e-12)
+        big = reversal_nsig * sphi > max_reversal
+        rev[big] = np.maximum(max_reversal, reversal_nsig * phi_factor * sphi[big])
     smooth = ~np.isnan(rev) & (phi_smooth > 0)
     out, turn, length = [], [], []
     profiles = _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth, phi_smooth)
@@ -154,6 +153,24 @@ def split_arcs(
             turn.append(abs(phi[b - 1] - phi[a]))
             length.append(s[b - 1] - s[a])
     return Arcs(index=out, turning=np.asarray(turn, dtype=float), length=np.asarray(length, dtype=float))
+
+
+def group_medians(values: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
+    """(G,) ``np.median(values[g])`` of each index group ``g``, all at once (one sort by
+    group and value; the middle value, or the mean of the two middle ones, as
+    ``np.median`` takes them; NaN where a group is empty or holds a NaN)."""
+    sizes = np.array([g.size for g in groups], dtype=np.int64)
+    v = values[np.concatenate(groups)] if groups else np.zeros(0)
+    if v.size == 0:
+        return np.full(sizes.size, np.nan)
+    gid = np.repeat(np.arange(sizes.size), sizes)
+    srt = v[np.lexsort((v, gid))]
+    start = np.cumsum(sizes) - sizes
+    lo = srt[np.clip(start + (sizes - 1) // 2, 0, v.size - 1)]
+    hi = srt[np.clip(start + sizes // 2, 0, v.size - 1)]
+    med = np.where(sizes % 2 == 1, hi, (lo + hi) / 2.0)
+    bad = (np.bincount(gid, weights=np.isnan(v), minlength=sizes.size) > 0) | (sizes == 0)
+    return np.where(bad, np.nan, med)
 
 
 def _chain_profiles(ep: EdgePoints, chains: list[np.ndarray], min_radius: float, max_reversal: float,
@@ -376,12 +393,17 @@ def measure_arcs(ep: EdgePoints, arcs: Arcs, p: DetectorParams) -> ArcSet:
 
 
 def arc_samples(arcs: Arcs, ep: EdgePoints, k: int = 12):
-    """(A, k, 2) points and normals at ``round(linspace(0, n - 1, k))`` along each arc."""
+    """(A, k, 2) points and normals at ``round(linspace(0, n - 1, k))`` along each arc (all
+    arcs at once: ``np.linspace``'s values, ``j * ((n - 1) / (k - 1))`` and the last one
+    exact)."""
     n = len(arcs.index)
-    sx = np.zeros((n, k, 2))
-    sn = np.zeros((n, k, 2))
-    for i, g in enumerate(arcs.index):
-        j = g[np.linspace(0, g.size - 1, k).round().astype(int)]
-        sx[i] = ep.xy[j]
-        sn[i] = ep.normal[j]
-    return sx, sn
+    if n == 0:
+        return np.zeros((0, k, 2)), np.zeros((0, k, 2))
+    sizes = np.array([g.size for g in arcs.index], dtype=np.int64)
+    flat = np.concatenate(arcs.index)
+    step = (sizes - 1) / (k - 1) if k > 1 else np.zeros(n)
+    y = np.arange(k, dtype=float)[None, :] * step[:, None]
+    if k > 1:
+        y[:, -1] = sizes - 1
+    j = flat[(np.cumsum(sizes) - sizes)[:, None] + y.round().astype(int)]
+    return ep.xy[j].reshape(n, k, 2), ep.normal[j].reshape(n, k, 2)

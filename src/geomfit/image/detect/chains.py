@@ -176,6 +176,25 @@ def _end_tangent(xy: np.ndarray, k: int) -> np.ndarray:
     return d / n if n > 0 else d
 
 
+def _chain_ends(ep: EdgePoints, chains: list[np.ndarray], k: int):
+    """(2 C, 2) positions, outward unit tangents (:func:`_end_tangent` of each end) and
+    normals of the chains' ends: row 2 c the start of chain c (pointing backwards), 2 c + 1
+    its end; all chains at once (the same values as the per-chain code)."""
+    sizes = np.array([ch.size for ch in chains], dtype=np.int64)
+    flat = np.concatenate(chains)
+    first = np.cumsum(sizes) - sizes
+    last = first + sizes - 1
+    back = np.minimum(k, sizes - 1)
+    ends = np.stack([flat[first], flat[last]], 1).reshape(-1)  # (2 C,): start, end, start, ...
+    inner = np.stack([flat[first + back], flat[last - back]], 1).reshape(-1)
+    pos = ep.xy[ends]
+    d = pos - ep.xy[inner]
+    n = np.hypot(d[:, 0], d[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tan = np.where((n > 0)[:, None], d / n[:, None], d)
+    return pos, tan, ep.normal[ends]
+
+
 def join_chains(
     ep: EdgePoints,
     chains: list[np.ndarray],
@@ -224,14 +243,7 @@ def join_chains(
     if nc < 2:
         return [ch for ch in chains if ch.size >= min_length]
     # ends: 2 c (start of chain c, pointing backwards) and 2 c + 1 (its end)
-    pos = np.zeros((2 * nc, 2))
-    tan = np.zeros((2 * nc, 2))
-    nrm = np.zeros((2 * nc, 2))
-    for c, ch in enumerate(chains):
-        xy = ep.xy[ch]
-        pos[2 * c], pos[2 * c + 1] = xy[0], xy[-1]
-        tan[2 * c], tan[2 * c + 1] = _end_tangent(xy[::-1], tangent_points), _end_tangent(xy, tangent_points)
-        nrm[2 * c], nrm[2 * c + 1] = ep.normal[ch[0]], ep.normal[ch[-1]]
+    pos, tan, nrm = _chain_ends(ep, chains, tangent_points)
     p, q = _ndi.pairs_within(pos, max_gap)
     if p.size == 0:
         return [ch for ch in chains if ch.size >= min_length]
