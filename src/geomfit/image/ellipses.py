@@ -136,7 +136,7 @@ def detect_ellipses(image, params: DetectorParams | None = None, *, details: boo
         check_names(overrides)
         params = params.replace(**overrides)
     gray = as_gray(image)
-    found, ep, arcs = run(gray, params)
+    found, ep, arcs = run(gray, params, keep=details)
     if details:
         return Detection(found, edges=ep, arcs=arcs)
     return found

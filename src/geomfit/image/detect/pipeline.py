@@ -42,7 +42,7 @@ def contrast_gain(gray: np.ndarray, p: DetectorParams) -> float:
     return 1.0
 
 
-def run(gray: np.ndarray, p: DetectorParams) -> tuple[list, EdgePoints, Arcs]:
+def run(gray: np.ndarray, p: DetectorParams, keep: bool = True) -> tuple[list, EdgePoints | None, Arcs | None]:
     """Detect the ellipses of ``gray`` (a float image in [0, 1]).
 
     1. edges, chains, arcs, hypotheses, evidence, refinement and merge at ``sigma``
@@ -53,7 +53,9 @@ def run(gray: np.ndarray, p: DetectorParams) -> tuple[list, EdgePoints, Arcs]:
        edge points no ellipse explains (:func:`fine_pass`);
     4. ordered by covered perimeter, at most ``max_ellipses``.
 
-    Returns the ellipses and the edge points and arcs of step 1.
+    Returns the ellipses and the edge points and arcs of step 1 (None, None with
+    ``keep=False``: they are let go before the finer scale, which lowers the peak memory of
+    a large image by their size).
     """
     p = resolved(p, gray.shape)
     low, high = p.low, p.high
@@ -70,7 +72,10 @@ def run(gray: np.ndarray, p: DetectorParams) -> tuple[list, EdgePoints, Arcs]:
     ep, arcs, found = detect_at(gray, p, p.sigma, low, high, ref_high=ref_high)
     if p.max_rel_std > 0:  # fits that do not determine the ellipse's size
         found = [e for e in found if not (np.asarray(e.std[2:4]) > p.max_rel_std * e.semi_axes).any()]
-    if p.fine and p.fine_scale > 0 and ep.grad_noise == 0:
+    noise_limited = ep.grad_noise != 0
+    if not keep:
+        ep = arcs = None
+    if p.fine and p.fine_scale > 0 and not noise_limited:
         found = found + fine_pass(gray, found, p, p.sigma * p.fine_scale, low, high)
         found.sort(key=lambda e: -e.support * e.perimeter)
     if p.max_ellipses is not None:
