@@ -605,3 +605,22 @@ def test_arc_samples_are_the_linspace_samples(k):
     for i, g in enumerate(index):
         j = g[np.linspace(0, g.size - 1, k).round().astype(int)]
         assert np.array_equal(sx[i], ep.xy[j]) and np.array_equal(sn[i], ep.normal[j])
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (2, 1), (2, 2), (3, 3), (5, 7), (40, 31), (240, 320)])
+@pytest.mark.parametrize("kind", ["normal", "levels", "constant", "signed zeros", "nan"])
+def test_diff_medians_are_numpy_medians(shape, kind):
+    """The kernel's two medians (histogram select) against np.median of the differences:
+    odd and even counts, many ties (8-bit levels), all equal, -0.0 and 0.0, NaN pixels."""
+    rng = np.random.default_rng(shape[0] * 1000 + shape[1])
+    g = {"normal": lambda: rng.normal(size=shape), "levels": lambda: rng.integers(0, 256, shape) / 255.0,
+         "constant": lambda: np.full(shape, 0.3), "signed zeros": lambda: rng.choice([-0.0, 0.0, 1e-300], shape),
+         "nan": lambda: np.where(rng.random(shape) < 0.2, np.nan, rng.normal(size=shape))}[kind]()
+    d = np.concatenate([np.diff(g, axis=0).ravel(), np.diff(g, axis=1).ravel()])
+    d = d[np.isfinite(d)]
+    got = _kernels.native().diff_medians(np.ascontiguousarray(g))
+    if d.size == 0:
+        assert got is None
+        return
+    med = np.median(d)
+    assert got[0] == med and got[1] == np.median(np.abs(d - med))

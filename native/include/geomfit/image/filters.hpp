@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace geomfit::image {
@@ -62,15 +63,54 @@ inline void correlate1d_nearest(const double* a, std::int64_t h, std::int64_t w,
 
 namespace geomfit::image {
 
-// The median of v (n >= 1) as NumPy's median computes it: the middle value, or the mean
-// (a + b) / 2 of the two middle ones; v is reordered.
-inline double median_inplace(std::vector<double>& v) {
+// The values of ranks r and r + 1 (0-based, r + 1 < n) of v (no NaN): one histogram of
+// the top 16 bits of an order-preserving key of each value, then nth_element among the
+// values of the one or two buckets holding those ranks (the ranks are adjacent: no value
+// lies in a bucket between them).  The order is that of the values (-0.0 and 0.0, equal,
+// may come in either order, as in NumPy's partition).
+inline std::uint64_t order_key(double x) {
+  std::uint64_t k;
+  std::memcpy(&k, &x, sizeof k);
+  return (k >> 63) != 0 ? ~k : (k | (std::uint64_t{1} << 63));
+}
+
+inline void adjacent_ranks(const std::vector<double>& v, std::size_t r, double& lo, double& hi) {
+  std::vector<std::size_t> hist(std::size_t{1} << 16, 0);
+  for (double x : v) ++hist[order_key(x) >> 48];
+  std::size_t cum = 0, base = 0, b0 = 0, b1 = 0;
+  bool found0 = false;
+  for (std::size_t h = 0; h < hist.size(); ++h) {
+    if (!found0 && cum + hist[h] > r) {
+      found0 = true;
+      b0 = h;
+      base = cum;
+    }
+    if (found0 && cum + hist[h] > r + 1) {
+      b1 = h;
+      break;
+    }
+    cum += hist[h];
+  }
+  std::vector<double> sel;
+  sel.reserve(hist[b0] + (b1 != b0 ? hist[b1] : 0));
+  for (double x : v) {
+    const std::size_t h = static_cast<std::size_t>(order_key(x) >> 48);
+    if (h == b0 || h == b1) sel.push_back(x);
+  }
+  const std::size_t k = r - base;
+  std::nth_element(sel.begin(), sel.begin() + static_cast<std::ptrdiff_t>(k), sel.end());
+  lo = sel[k];
+  hi = *std::min_element(sel.begin() + static_cast<std::ptrdiff_t>(k) + 1, sel.end());
+}
+
+// The median of v (n >= 1, no NaN) as NumPy's median computes it: the middle value, or the
+// mean (a + b) / 2 of the two middle ones.
+inline double median_of(const std::vector<double>& v) {
   const std::size_t n = v.size(), h = n / 2;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(h), v.end());
-  const double hi = v[h];
-  if (n % 2 == 1) return hi;
-  const double lo = *std::max_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(h));
-  return (lo + hi) / 2.0;
+  if (n == 1) return v[0];
+  double lo = 0.0, hi = 0.0;
+  adjacent_ranks(v, n % 2 == 1 ? h : h - 1, lo, hi);
+  return n % 2 == 1 ? lo : (lo + hi) / 2.0;
 }
 
 // The noise estimate's two medians (geomfit.image.edges.noise_level): of the finite
@@ -90,10 +130,9 @@ inline bool diff_medians(const double* g, std::int64_t h, std::int64_t w, double
       if (std::isfinite(x)) d.push_back(x);
     }
   if (d.empty()) return false;
-  std::vector<double> dev(d.size());
-  med = median_inplace(d);
-  for (std::size_t i = 0; i < d.size(); ++i) dev[i] = std::fabs(d[i] - med);
-  mad = median_inplace(dev);
+  med = median_of(d);
+  for (double& x : d) x = std::fabs(x - med);  // (in place: d is not needed any more)
+  mad = median_of(d);
   return true;
 }
 
