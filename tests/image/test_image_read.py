@@ -42,3 +42,15 @@ def test_other_files_go_to_imageio(tmp_path):
 
     with pytest.raises(ImageError, match="not a readable image"):
         load_image(tmp_path / "bad.png")
+
+
+def test_detection_leaves_a_float_image_as_it_was():
+    """as_gray does not copy a float64 gray image; the detector must not write to it."""
+    from geomfit.image import as_gray, detect_ellipses
+    from geomfit.image.synthetic import random_scene
+
+    img = random_scene(4).image
+    before = img.copy()
+    assert np.shares_memory(as_gray(img), img)
+    detect_ellipses(img)
+    assert np.array_equal(img, before)

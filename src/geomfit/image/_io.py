@@ -128,7 +128,7 @@ def _to_unit_float(a: np.ndarray) -> np.ndarray:
         info = np.iinfo(a.dtype)
         lo = min(info.min, 0)
         return (a.astype(np.float64) - lo) / float(info.max - lo)
-    f = a.astype(np.float64)
+    f = np.asarray(a, dtype=np.float64)  # (float64 input: not copied; nothing writes to it)
     top = float(f.max()) if f.size else 0.0
     if top > 2.0:
         f = f / (255.0 if top <= 255.0 else top)
