@@ -275,7 +275,8 @@ def joined_arcs(row: np.ndarray, arc: np.ndarray, n_rows: int, S: Scale) -> list
     start = np.repeat(off[arc] - (np.cumsum(lens) - lens), lens)
     pts = flat[start + np.arange(start.size)]
     sizes = np.bincount(row, weights=lens, minlength=n_rows).astype(np.int64)
-    return np.split(pts, np.cumsum(sizes)[:-1])
+    ends = np.cumsum(sizes).tolist()  # (slices: np.split costs ~10 us a piece)
+    return [pts[a:b] for a, b in zip([0] + ends[:-1], ends)]
 
 
 def pair_candidates(free: np.ndarray, S: Scale) -> np.ndarray:
