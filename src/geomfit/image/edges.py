@@ -154,10 +154,12 @@ def edge_points(
     rows = _ndi.gaussian_filter1d(g, sigma, 0, 0)
     gx = _ndi.gaussian_filter1d(rows, sigma, 1, 1)
     smooth = _ndi.gaussian_filter1d(rows, sigma, 0, 1)
+    del rows  # (the image-sized arrays go as soon as they are used: peak memory)
     gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
     empty = replace(empty, smooth=smooth)
     mag = np.hypot(gx, gy)
     kept = _kernels.nms_hysteresis(mag, gx, gy, low, high, border)
+    del mag, gx, gy
     if kept is None:
         return empty
     r, c, m0, nx, ny, mp, mm = kept
