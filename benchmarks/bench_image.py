@@ -4,6 +4,7 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
                                        [--jobs 1] [--list] [--no-timing] [--variant V]
                                        [--dots R] [--min-axis M] [--texture N]
                                        [--photos] [--big-scene N] [--many N]
+                                       [--references]
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
@@ -40,6 +41,9 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
   (``n_jobs=1``, in this process) against every core (``n_jobs=None``), alternated, best
   of ``--repeat``; and ``geomfit detect`` on a folder of the same scenes as 8-bit PNGs
   with ``--jobs 1`` and ``--jobs 0`` (every core), as fresh processes.
+* ``--references``: the detector with its native kernels against their NumPy references
+  (``geomfit.image._kernels.set_native``), CPU time of this process (best of 2-3), on
+  coffee and 20 synthetic scenes, each as a ratio to canny's CPU time.
 * ``--photos``: the scikit-image photographs as PNG and saved as JPEG at quality 90 and
   75 (Pillow): detections per image in each form, and how many of the JPEG detections
   match none of the PNG ones (centre within 2 px and semi-axes within 5%); as a control,
@@ -175,6 +179,8 @@ def main(argv=None) -> int:
                     help="time and peak memory on a realistic N x N synthetic scene (fresh process)")
     ap.add_argument("--many", type=int, default=0, metavar="N",
                     help="detect_ellipses_many / geomfit detect on N scenes: one worker against every core")
+    ap.add_argument("--references", action="store_true",
+                    help="native kernels against their NumPy references (CPU time)")
     ap.add_argument("--photos", action="store_true", help="the skimage.data photographs: PNG vs JPEG 90 / 75")
     args = ap.parse_args(argv)
 
@@ -186,6 +192,9 @@ def main(argv=None) -> int:
         return 0
     if args.many:
         many(args.many, args.repeat)
+        return 0
+    if args.references:
+        references()
         return 0
     if args.photos:
         photos()
@@ -340,6 +349,43 @@ def big_scene(n: int, seed: int = 0) -> None:
           f"4000 x 4000: <= 2 GB); {nw} budget warning(s)")
     for line in lines[1:]:
         print("  warning:", line)
+
+
+def references(rounds: int = 2) -> None:
+    """The detector with the native kernels and with their NumPy references, CPU time."""
+    import skimage.data
+    from skimage.feature import canny
+
+    from geomfit.image import _kernels, as_gray, detect_ellipses
+    from geomfit.image.synthetic import random_scene
+
+    coffee = skimage.data.coffee()
+    gray = as_gray(coffee)
+    scenes = [random_scene(s).image for s in range(20)]
+
+    def cpu(fn, repeat):
+        best = np.inf
+        for _ in range(repeat):
+            t = time.process_time()
+            fn()
+            best = min(best, time.process_time() - t)
+        return best
+
+    for _ in range(rounds):
+        tc = cpu(lambda: canny(gray, sigma=2), 5)
+        ts = cpu(lambda: [canny(s, sigma=1.5) for s in scenes], 3) / 20
+        res = {}
+        for on in (True, False):
+            was = _kernels.set_native(on)
+            try:
+                res[on] = (cpu(lambda: detect_ellipses(coffee), 2),
+                           cpu(lambda: [detect_ellipses(s) for s in scenes], 1) / 20)
+            finally:
+                _kernels.set_native(was)
+        print(f"CPU: coffee native {res[True][0]:.2f} s ({res[True][0] / tc:.0f} x canny {tc * 1e3:.1f} ms), "
+              f"NumPy references {res[False][0]:.2f} s ({res[False][0] / tc:.0f} x); scenes native "
+              f"{res[True][1] * 1e3:.0f} ms ({res[True][1] / ts:.1f} x canny {ts * 1e3:.1f} ms), NumPy "
+              f"{res[False][1] * 1e3:.0f} ms ({res[False][1] / ts:.1f} x)")
 
 
 def many(n: int, repeat: int) -> None:
