@@ -451,6 +451,24 @@ def test_noise_level_on_scenes():
         assert a == b and 0.02 < a < 0.04  # (and it estimates the noise)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 400), st.integers(0, 60), st.integers(0, 2**32 - 1), st.sampled_from([3.0, 12.0, 40.0]))
+def test_ring_query_native_is_the_numpy_code(n, e, seed, cell):
+    """The points near each ellipse's ring (random points, ellipses of every size and
+    shape, NaN axes, thin ones) as the per-ellipse NumPy queries find them."""
+    from geomfit.image.detect.conics import RingQuery
+
+    rng = np.random.default_rng(seed)
+    rq = RingQuery(rng.uniform(0, 300, (n, 2)), cell=cell)
+    c, s = rng.uniform(-50, 350, (e, 2)), rng.uniform(0.5, 200, (e, 2))
+    s[::7, 1] = np.nan
+    s[1::9, 1] = 1e-3
+    ang, tol = rng.uniform(-3, 3, e), rng.uniform(0.0, 4.0, e)
+    with np.errstate(all="ignore"):
+        (wa, ia), (wb, ib) = _both(rq.many, c, s, ang, tol)
+    assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render
@@ -462,3 +480,147 @@ def test_large_image():
     _same_edges(ref, fast)
     _same_chains(edge_chains_numpy(ref, np.deg2rad(35.0), 6), edge_chains(ref, np.deg2rad(35.0), 6))
     assert len(ref) > 3000  # (the ellipse: ~3170 px of perimeter)
+
+
+def _arc_samples(img):
+    from geomfit.image.detect.arcs import find_arcs, measure_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.params import DetectorParams
+    from geomfit.image.detect.pipeline import resolved
+
+    p = resolved(DetectorParams(), img.shape)
+    ep = edge_points(img, 1.5, 0.008, 0.02, noise="auto")
+    arcs = measure_arcs(ep, find_arcs(ep, find_chains(ep, p).pieces, p), p)
+    x, nrm = arcs.sx, arcs.sn
+    sgn = np.sign(np.sum((x.mean(1)[:, None, :] - x) * nrm, (-1, -2)))
+    return x, (nrm * sgn[:, None, None])[:, 1:-1]
+
+
+def test_convex_pairs_native_is_the_numpy_code():
+    """The convexity test of arc pairs (the arcs of scenes and of coffee, perturbed and
+    NaN samples, every pair) as the chunked NumPy code with its prefilter decides it."""
+    import skimage.data
+
+    from geomfit.image import as_gray
+    from geomfit.image.detect.hypotheses import convex_pairs, convex_pairs_numpy
+
+    rng = np.random.default_rng(3)
+    n_ok = 0
+    for img in _images()[:3] + [as_gray(skimage.data.coffee())[100:300, 150:450]]:
+        x, nin = _arc_samples(img)
+        ii, jj = np.triu_indices(x.shape[0], 1)
+        xn = x + rng.normal(0, 0.3, x.shape)
+        xn[::5, 3] = np.nan
+        for xs, tol in ((x, 1.5), (x, 0.0), (xn, 1.5)):
+            a = convex_pairs_numpy(xs, nin, ii, jj, tol, chunk=977)
+            b = convex_pairs(xs, nin, ii, jj, tol)
+            assert a.dtype == b.dtype == bool and np.array_equal(a, b)
+            n_ok += int(a.sum())
+    assert n_ok > 100
+
+
+def test_convex_pairs_kernel_checks_its_input():
+    mod = _kernels.native()
+    x, nin = np.zeros((3, 6, 2)), np.zeros((3, 4, 2))
+    i1 = np.array([0, 1], dtype=np.int64)
+    assert mod.convex_pairs(x, nin, i1, i1 + 1, 1.5).tolist() == [True, True]
+    assert mod.convex_pairs(x, nin, i1[:0], i1[:0], 1.5).shape == (0,)
+    for bad in ((x, nin, i1, i1 + 2), (x, nin, i1 - 1, i1), (x, nin, i1, i1[:1]), (x, nin[:, :3], i1, i1),
+                (x[:, :1], nin[:, :0], i1, i1)):
+        with pytest.raises(ValueError):
+            mod.convex_pairs(*bad, 1.5)
+
+
+def test_joined_arcs_is_the_concatenation_of_the_arcs():
+    """The index groups of (row, arc) pairs: each row's arcs' points one arc after the
+    other, as np.concatenate of the arcs' index arrays gives them (any arc order)."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.context import Scale
+    from geomfit.image.detect.hypotheses import joined_arcs
+
+    rng = np.random.default_rng(8)
+    index = [rng.integers(0, 500, rng.integers(0, 30)) for _ in range(40)]
+    S = Scale(ep=None, arcs=SimpleNamespace(arcs=SimpleNamespace(index=index)), p=None, cosmin=0.9, sigma=1.5)
+    rows = [rng.permutation(40)[: rng.integers(1, 8)] for _ in range(25)]
+    row = np.concatenate([np.full(r.size, k) for k, r in enumerate(rows)])
+    got = joined_arcs(row, np.concatenate(rows), len(rows), S)
+    assert len(got) == len(rows)
+    for g, r in zip(got, rows):
+        ref = np.concatenate([index[a] for a in r])
+        assert g.dtype == ref.dtype and np.array_equal(g, ref)
+
+
+def test_group_medians_are_numpy_medians():
+    """The medians of many index groups at once: np.median of each (odd and even sizes,
+    ties, NaN, empty groups)."""
+    import warnings
+
+    from geomfit.image.detect.arcs import group_medians
+
+    rng = np.random.default_rng(2)
+    vals = np.round(rng.normal(size=300), 1)
+    vals[7] = np.nan
+    groups = [rng.integers(0, 300, rng.integers(0, 40)) for _ in range(200)] + [np.array([7, 1])]
+    got = group_medians(vals, groups)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ref = np.array([np.median(vals[g]) for g in groups])
+    assert np.array_equal(got, ref, equal_nan=True)
+    assert group_medians(vals, []).shape == (0,)
+
+
+def test_chain_ends_are_the_per_chain_tangents():
+    """The chain ends of join_chains, all at once, as _end_tangent gives them one by one
+    (chains of 1-30 points, coincident points)."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.chains import _chain_ends, _end_tangent
+
+    rng = np.random.default_rng(6)
+    xy = np.round(rng.uniform(0, 20, (400, 2)), 0)
+    ep = SimpleNamespace(xy=xy, normal=rng.normal(size=(400, 2)))
+    chains = [rng.integers(0, 400, rng.integers(1, 30)) for _ in range(150)] + [np.array([5, 5, 5])]
+    for k in (1, 4, 40):
+        pos, tan, nrm = _chain_ends(ep, chains, k)
+        for c, ch in enumerate(chains):
+            p = xy[ch]
+            assert np.array_equal(pos[2 * c], p[0]) and np.array_equal(pos[2 * c + 1], p[-1])
+            assert np.array_equal(tan[2 * c], _end_tangent(p[::-1], k))
+            assert np.array_equal(tan[2 * c + 1], _end_tangent(p, k))
+            assert np.array_equal(nrm[2 * c], ep.normal[ch[0]]) and np.array_equal(nrm[2 * c + 1], ep.normal[ch[-1]])
+
+
+@pytest.mark.parametrize("k", [1, 2, 5, 12, 40])
+def test_arc_samples_are_the_linspace_samples(k):
+    """The arcs' samples, all at once, at round(linspace(0, n - 1, k)) of each arc."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.arcs import arc_samples
+
+    rng = np.random.default_rng(k)
+    ep = SimpleNamespace(xy=rng.normal(size=(500, 2)), normal=rng.normal(size=(500, 2)))
+    index = [rng.integers(0, 500, rng.integers(1, 300)) for _ in range(120)]
+    sx, sn = arc_samples(SimpleNamespace(index=index), ep, k)
+    for i, g in enumerate(index):
+        j = g[np.linspace(0, g.size - 1, k).round().astype(int)]
+        assert np.array_equal(sx[i], ep.xy[j]) and np.array_equal(sn[i], ep.normal[j])
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (2, 1), (2, 2), (3, 3), (5, 7), (40, 31), (240, 320)])
+@pytest.mark.parametrize("kind", ["normal", "levels", "constant", "signed zeros", "nan"])
+def test_diff_medians_are_numpy_medians(shape, kind):
+    """The kernel's two medians (histogram select) against np.median of the differences:
+    odd and even counts, many ties (8-bit levels), all equal, -0.0 and 0.0, NaN pixels."""
+    rng = np.random.default_rng(shape[0] * 1000 + shape[1])
+    g = {"normal": lambda: rng.normal(size=shape), "levels": lambda: rng.integers(0, 256, shape) / 255.0,
+         "constant": lambda: np.full(shape, 0.3), "signed zeros": lambda: rng.choice([-0.0, 0.0, 1e-300], shape),
+         "nan": lambda: np.where(rng.random(shape) < 0.2, np.nan, rng.normal(size=shape))}[kind]()
+    d = np.concatenate([np.diff(g, axis=0).ravel(), np.diff(g, axis=1).ravel()])
+    d = d[np.isfinite(d)]
+    got = _kernels.native().diff_medians(np.ascontiguousarray(g))
+    if d.size == 0:
+        assert got is None
+        return
+    med = np.median(d)
+    assert got[0] == med and got[1] == np.median(np.abs(d - med))
