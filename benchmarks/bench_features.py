@@ -32,16 +32,9 @@ import numpy as np
 
 
 def _validation(F: np.ndarray, disp: np.ndarray) -> float:
-    from geomfit.image import sampson_fundamental
+    from geomfit.image import rectified_validation_error
 
-    if not np.isfinite(F).all():
-        return float("nan")
-    ys, xs = np.mgrid[0:disp.shape[0]:4, 0:disp.shape[1]:4]
-    d = disp[ys, xs]
-    ok = np.isfinite(d) & (xs - d >= 0)
-    x1 = np.stack([xs[ok], ys[ok]], 1).astype(float)
-    x2 = x1 - np.stack([d[ok], np.zeros(ok.sum())], 1)
-    return float(np.sqrt(np.mean(sampson_fundamental(F, x1, x2) ** 2)))
+    return rectified_validation_error(F, disp)
 
 
 def variants(left, right, disp):

@@ -15,7 +15,7 @@ from geomfit.image import (
     as_gray,
     epipolar_geometry,
     match_features,
-    sampson_fundamental,
+    rectified_validation_error,
 )
 
 core = pytest.importorskip("geomfit._native").core()
@@ -24,14 +24,8 @@ ORB_ARGS = (2000, 5, 1.2, 0.08, 0.04)
 
 # --------------------------------------------------------------------------- motorcycle pair
 def _validation(F, disp):
-    """RMS Sampson distance to F of the pair's true correspondences: the pair is rectified,
-    so (x, y) <-> (x - d, y) with the ground-truth disparity d (every 4th pixel each way)."""
-    ys, xs = np.mgrid[0:disp.shape[0]:4, 0:disp.shape[1]:4]
-    d = disp[ys, xs]
-    ok = np.isfinite(d) & (xs - d >= 0)
-    x1 = np.stack([xs[ok], ys[ok]], 1).astype(float)
-    x2 = x1 - np.stack([d[ok], np.zeros(ok.sum())], 1)
-    return float(np.sqrt(np.mean(sampson_fundamental(F, x1, x2) ** 2)))
+    """RMS Sampson distance to F of the pair's true correspondences (every 4th pixel)."""
+    return rectified_validation_error(F, disp)
 
 
 def _disparity_error(res, disp):
@@ -253,3 +247,16 @@ def test_native_path_needs_no_scikit_image(gray, tmp_path):
     n, loaded, missing = out.stdout.split()
     ref = match_features(gray, np.ascontiguousarray(np.rot90(gray)), backend="native")
     assert int(n) == len(ref) and loaded == "False" and missing == "missing"
+
+
+def test_rectified_validation_error_of_the_true_geometry():
+    """A rectified pair's F = [e1]_x (horizontal epipolar lines) gives zero error for any
+    disparity map; a tilted F does not; NaN for a non-finite F."""
+    F = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    disp = np.random.default_rng(0).uniform(0, 20, (40, 60))
+    disp[:5] = np.nan
+    assert rectified_validation_error(F, disp) < 1e-12
+    tilted = F.copy()
+    tilted[0, 2] = 0.01
+    assert rectified_validation_error(tilted, disp) > 1e-3
+    assert np.isnan(rectified_validation_error(np.full((3, 3), np.nan), disp))

@@ -33,6 +33,7 @@ from .features import (
     Matches,
     epipolar_geometry,
     match_features,
+    rectified_validation_error,
     sampson_fundamental,
 )
 from .many import detect_ellipses_many
@@ -57,6 +58,7 @@ __all__ = [
     "epipolar_geometry",
     "EpipolarResult",
     "sampson_fundamental",
+    "rectified_validation_error",
     "draw_ellipses",
     "draw_epipolar",
     "write_png",

@@ -25,7 +25,7 @@ from ._deps import require
 from ._io import ImageError, as_gray
 
 __all__ = ["Matches", "EpipolarResult", "match_features", "epipolar_geometry", "sampson_fundamental",
-           "BACKENDS"]
+           "rectified_validation_error", "BACKENDS"]
 
 
 @dataclass(frozen=True)
@@ -293,6 +293,23 @@ def sampson_fundamental(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.nda
     den = fx1[..., 0] ** 2 + fx1[..., 1] ** 2 + ftx2[..., 0] ** 2 + ftx2[..., 1] ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.abs(num) / np.sqrt(den)
+
+
+def rectified_validation_error(F: np.ndarray, disparity: np.ndarray, step: int = 4) -> float:
+    """RMS Sampson distance (pixels) to ``F`` of the true correspondences of a rectified pair
+    with ground-truth ``disparity`` (left image's pixels, NaN / inf where unknown): (x, y) in
+    the left image matches (x - d, y) in the right, sampled every ``step`` pixels each way.
+    NaN when ``F`` is not finite."""
+    F = np.asarray(F, dtype=float)
+    disparity = np.asarray(disparity, dtype=float)
+    if not np.isfinite(F).all():
+        return float("nan")
+    ys, xs = np.mgrid[0:disparity.shape[0]:step, 0:disparity.shape[1]:step]
+    d = disparity[ys, xs]
+    ok = np.isfinite(d) & (xs - d >= 0)
+    x1 = np.stack([xs[ok], ys[ok]], 1).astype(float)
+    x2 = x1 - np.stack([d[ok], np.zeros(int(ok.sum()))], 1)
+    return float(np.sqrt(np.mean(sampson_fundamental(F, x1, x2) ** 2)))
 
 
 def _too_few(matches: Matches) -> str:
