@@ -367,10 +367,9 @@ namespace geomfit {
 enum ConicTypeCode : int { CT_ELLIPSE = 0, CT_HYPERBOLA = 1, CT_PARABOLA = 2, CT_IMAGINARY = 3,
                            CT_DEGENERATE = 4, CT_INVALID = 5 };
 
-// models/conic.py conic_type: scale-free tests of det Q and det C (rtol 1e-10)
-inline int conic_type(Vec<6> u) {
-  if (!all_finite<6>(u) || !normalize<6>(u)) return CT_INVALID;
-  const double a = u[0], b = u[1], c = u[2], d = u[3], e = u[4], f = u[5];
+// models/conic.py conic_type of a finite conic vector of unit norm: scale-free tests of
+// det Q and det C (rtol 1e-10)
+inline int conic_type_unit(double a, double b, double c, double d, double e, double f) {
   const double detq = a * c - b * b;
   const double qn = a * a + 2 * b * b + c * c;
   const double detc = a * (c * f - e * e) - b * (b * f - d * e) + d * (b * e - c * d);
@@ -381,6 +380,11 @@ inline int conic_type(Vec<6> u) {
   if (std::fabs(detq) <= rtol * qn) return CT_PARABOLA;
   if (detq < 0) return CT_HYPERBOLA;
   return detc * (a + c) < 0 ? CT_ELLIPSE : CT_IMAGINARY;
+}
+
+inline int conic_type(Vec<6> u) {
+  if (!all_finite<6>(u) || !normalize<6>(u)) return CT_INVALID;
+  return conic_type_unit(u[0], u[1], u[2], u[3], u[4], u[5]);
 }
 
 // models/conic.py conic_to_ellipse for f0 = 1: centre (also of a hyperbola), semi-axes

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <cstdint>
 
+#include "../model_conic.hpp"  // conic_type_unit
+
 namespace geomfit::image {
 
 enum : std::int64_t { kEllipse = 0, kHyperbola = 1, kParabola = 2, kImaginary = 3, kDegenerate = 4, kInvalid = 5 };
@@ -35,23 +37,8 @@ inline bool conic_geometry(const double* u, std::int64_t g, double f0, std::int6
       n[j] = v[j] / nrm;
       fin = fin && std::isfinite(n[j]);
     }
-    {
-      const double a = n[0], b = n[1], c = n[2], d = n[3], e = n[4], f = n[5];
-      const double detq = a * c - b * b;
-      const double qn = a * a + 2 * b * b + c * c;
-      const double detc = a * (c * f - e * e) - b * (b * f - d * e) + d * (b * e - c * d);
-      const double terms = std::fabs(a * c * f) + std::fabs(a * e * e) + std::fabs(b * b * f) +
-                           2 * std::fabs(b * d * e) + std::fabs(c * d * d);
-      const bool degenerate = std::fabs(detc) <= 1e-10 * terms;
-      const bool parab = std::fabs(detq) <= 1e-10 * qn;
-      std::int64_t t = kInvalid;
-      if (fin && detq < 0) t = kHyperbola;
-      if (fin && detq > 0 && detc * (a + c) < 0) t = kEllipse;
-      if (fin && detq > 0 && detc * (a + c) >= 0) t = kImaginary;
-      if (fin && parab) t = kParabola;
-      if (fin && degenerate) t = kDegenerate;
-      kind[k] = t;
-    }
+    kind[k] = fin ? std::int64_t{conic_type_unit(n[0], n[1], n[2], n[3], n[4], n[5])}
+                  : std::int64_t{kInvalid};
     const double a = v[0], b = v[1], c = v[2], d = v[3], e = v[4], f = v[5];
     const double detq = a * c - b * b;
     const double bx = f0 * d, by = f0 * e;
