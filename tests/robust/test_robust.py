@@ -639,3 +639,23 @@ def test_kusvod2_near_planar_pairs_at_a_tight_threshold(kusvod_dir, bench_robust
                                                             backend=backend).fit.F, v1, v2)
                 for s in range(20)]
         assert sum(e < bound for e in errs) >= 15 and np.median(errs) < bound, (name, errs)
+
+
+def test_conic_closed_form_sampson_matches_the_embedding():
+    """_compact_refit's residuals of all points: the conic's closed form equals the generic
+    embedding / Jacobian-row path (a subclass takes the generic one), NaN where it must."""
+    from geomfit.robust._core import _signed_sampson
+
+    class Sub(ConicModel):
+        pass
+
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 600, (3, 50, 2))
+    x[1, 3] = np.nan
+    u = rng.standard_normal((3, 6))
+    ok = np.array([True, True, False])
+    a = _signed_sampson(ConicModel(f0=600.0), x, u, ok)
+    b = _signed_sampson(Sub(f0=600.0), x, u, ok)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    assert np.isnan(a[2]).all() and np.isnan(a[1, 3])
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)

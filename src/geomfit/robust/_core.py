@@ -652,28 +652,25 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
     p, npts, d = x.shape
     counts = masks.sum(axis=-1)
     m = max(int(counts.max()) if p else 0, 1)
-    order = np.argsort(~masks, axis=-1, kind="stable")[:, :m]  # inliers first
-    slot = np.arange(m)[None, :] < counts[:, None]
-    first = order[:, :1]
-    idx = np.where(slot, order, first)
-    xc = np.take_along_axis(x, idx[..., None], axis=1)
-    xc = np.where(np.isfinite(xc), xc, 0.0)
-    wc = slot.astype(float)
-    if weights is not None:
-        wc = wc * np.take_along_axis(weights, idx, axis=1)
+    if p == 1 and counts[0] > 0:  # one problem: its inliers (finite points), no padding
+        idx = np.flatnonzero(masks[0])[None]
+        slot = np.ones((1, m), dtype=bool)
+        xc = x[:, idx[0]]
+        wc = None if weights is None else weights[:, idx[0]]
+    else:
+        order = np.argsort(~masks, axis=-1, kind="stable")[:, :m]  # inliers first
+        slot = np.arange(m)[None, :] < counts[:, None]
+        first = order[:, :1]
+        idx = np.where(slot, order, first)
+        xc = np.take_along_axis(x, idx[..., None], axis=1)
+        xc = np.where(np.isfinite(xc), xc, 0.0)
+        wc = slot.astype(float)
+        if weights is not None:
+            wc = wc * np.take_along_axis(weights, idx, axis=1)
     f = est.refit(xc, wc, method, u0=u0)
     u = np.asarray(f.u, dtype=float).reshape(p, -1)
     okp = np.isfinite(u).all(axis=-1)
-    from .estimators import embedded_rows
-
-    with np.errstate(all="ignore"):  # (data at extreme scales: judged by the fit's status)
-        fin, xi, tr = embedded_rows(est.model, x)
-        uz = np.where(okp[:, None], u, 0.0)
-        r = np.einsum("pni,pi->pn", xi, uz)
-        gu = np.einsum("pndi,pi->pnd", tr, uz)
-        q = np.sum(gu * gu, axis=-1)
-        res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
-    res = np.where(fin & okp[:, None], res, np.nan)
+    res = _signed_sampson(est.model, x, u, okp)
     extra = {}
     for key, val in f._extra.items():
         if key not in _PER_PROBLEM and isinstance(val, np.ndarray) and val.ndim >= 2 and val.shape[:2] == (p, m):
@@ -690,6 +687,35 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
         else:
             extra[key] = val
     return replace(f, residuals=res, _extra=extra)
+
+
+def _signed_sampson(model, x: np.ndarray, u: np.ndarray, okp: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances (P, N) (pixels) of all points ``x`` (P, N, d) to the models
+    ``u`` (P, n); NaN for non-finite points and where ``okp`` (P,) is False.  A conic in
+    closed form (``xi = (x^2, 2xy, y^2, 2 f0 x, 2 f0 y, f0^2)``, gradient ``2 (g0, g1)``),
+    any other model through its embedding and Jacobian rows."""
+    from ..models import ConicModel
+
+    with np.errstate(all="ignore"):  # (data at extreme scales: judged by the fit's status)
+        uz = np.where(okp[:, None], u, 0.0)
+        if type(model) is ConicModel:
+            fin = np.isfinite(x).all(axis=-1)
+            px, py = x[..., 0], x[..., 1]
+            f0 = float(model.f0)
+            a, b, c, d4, e, f = (uz[:, k:k + 1] for k in range(6))
+            g0 = a * px + b * py + f0 * d4
+            g1 = b * px + c * py + f0 * e
+            r = px * (g0 + f0 * d4) + py * (g1 + f0 * e) + (f0 * f0) * f
+            q = 4.0 * (g0 * g0 + g1 * g1)
+        else:
+            from .estimators import embedded_rows
+
+            fin, xi, tr = embedded_rows(model, x)
+            r = np.einsum("pni,pi->pn", xi, uz)
+            gu = np.einsum("pndi,pi->pnd", tr, uz)
+            q = np.sum(gu * gu, axis=-1)
+        res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
+    return np.where(fin & okp[:, None], res, np.nan)
 
 
 def _weighted_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.ndarray, weights=None):
