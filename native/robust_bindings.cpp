@@ -32,7 +32,7 @@ using CArr = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
 using IArr = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 // the float and integer options, in the order of src/geomfit/robust/_native_loop.py (_pack)
-constexpr std::size_t kPF = 9, kPI = 20;
+constexpr std::size_t kPF = 10, kPI = 20;
 constexpr int kRInts = 4;
 // method ids below these: fundamental_fit.hpp FM_COUNT, methods/registry.hpp M_COUNT
 constexpr int kFundMethods = 10, kConicMethods = 12;
@@ -50,7 +50,7 @@ void check_params(const double* f, const std::int64_t* i, int n_methods) {
   auto method_ok = [&](std::int64_t m, bool optional) { return (optional && m == -1) || (m >= 0 && m < n_methods); };
   auto fits_int = [](std::int64_t v, std::int64_t lo) { return v >= lo && v <= 2147483647; };
   const bool ok = f[0] > 0 && f[1] > 0 && f[2] > 0 && f[2] < 1 && f[3] > 0 && f[3] <= 1 && f[4] > 0 &&
-                  f[5] > 0 && f[6] > 0 && f[7] > 0 && f[8] > 0 && i[0] >= 0 && i[0] <= 2 && i[1] >= 0 &&
+                  f[5] > 0 && f[6] > 0 && f[7] > 0 && f[8] > 0 && f[9] > 0 && f[9] <= 1 && i[0] >= 0 && i[0] <= 2 && i[1] >= 0 &&
                   i[2] >= 1 && i[1] <= i[2] && i[3] >= 1 && i[4] >= 1 && (i[5] >= 1 || i[5] == -1) &&
                   method_ok(i[7], false) && fits_int(i[8], 1) && fits_int(i[9], 0) && fits_int(i[10], 0) &&
                   method_ok(i[11], true) && fits_int(i[12], 0) && fits_int(i[13], 1) && i[14] >= 0 &&

@@ -11,6 +11,7 @@ inline robust::Params unpack_robust(const double* f, const std::int64_t* i, std:
   robust::Params o;
   o.threshold = f[0]; o.score_threshold = f[1]; o.confidence = f[2]; o.eta = f[3];
   o.lo_multiplier = f[4]; o.lo_support = f[5]; o.band = f[6]; o.influence = f[7]; o.core_tol = f[8];
+  o.eta_closed = f[9];
   o.scoring = static_cast<int>(i[0]);
   o.min_trials = i[1]; o.max_trials = i[2]; o.first_batch = i[3]; o.max_batch = i[4]; o.batch_size = i[5];
   o.lo = i[6] != 0;

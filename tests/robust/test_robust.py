@@ -659,3 +659,52 @@ def test_conic_closed_form_sampson_matches_the_embedding():
     assert np.array_equal(np.isnan(a), np.isnan(b))
     assert np.isnan(a[2]).all() and np.isnan(a[1, 3])
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+
+
+def _ellipse_scene(seed: int, t_hi: float, n_in: int = 80, n_out: int = 120):
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, t_hi, n_in)
+    arc = np.stack([300 + 200 * np.cos(t), 250 + 100 * np.sin(t)], -1)
+    return np.concatenate([arc + 0.5 * rng.standard_normal(arc.shape),
+                           rng.uniform([50, 100], [550, 400], (n_out, 2))])
+
+
+def test_conic_closed_efficiency_rule():
+    """ConicEstimator.efficiency: eta_closed for an ellipse whose inliers occupy every
+    sector of its parametric angle (whatever its pose), eta for an arc, a hyperbola or too
+    few points; eta itself where eta_closed is not larger."""
+    est = ConicEstimator(ConicModel())
+    for ang, cx, cy in ((0.0, 0.0, 0.0), (0.7, 120.0, -40.0), (2.0, -300.0, 500.0)):
+        t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+        ca, sa = np.cos(ang), np.sin(ang)
+        ex, ey = 500 * np.cos(t), 200 * np.sin(t)
+        full = np.stack([cx + ca * ex - sa * ey, cy + sa * ex + ca * ey], -1)
+        u = np.asarray(geomfit.fit_conic(full, "ls").u)
+        assert est.efficiency(u, full, 0.3, 1.0) == 1.0
+        arc = full[t < 4 * np.pi / 3]
+        assert est.efficiency(u, arc, 0.3, 1.0) == 0.3
+        assert est.efficiency(u, full[:11], 0.3, 1.0) == 0.3
+    hyp = np.array([1.0, 0.0, -1.0, 0.0, 0.0, -0.1])
+    assert est.efficiency(hyp, full, 0.3, 1.0) == 0.3
+
+
+@pytest.mark.parametrize("backend", ["native", "numpy"])
+def test_conic_closed_consensus_needs_fewer_trials(backend):
+    """A full ellipse (80 points, 120 clutter) is found with about the textbook number of
+    trials (closed_efficiency 1.0), an arc with 1 / 0.3 of it; closed_efficiency = 0.3
+    restores the old count on the ellipse."""
+    pts = _ellipse_scene(7, 2 * np.pi)
+    r = geomfit.ransac_conic(pts, threshold=1.5, rng=3, backend=backend)
+    r03 = geomfit.ransac_conic(pts, threshold=1.5, rng=3, backend=backend, closed_efficiency=0.3)
+    assert r.ok and r03.ok
+    assert r.inliers[:80].mean() > 0.95 and r03.inliers[:80].mean() > 0.95
+    assert 2.5 * r.n_trials <= r03.n_trials
+    arc = _ellipse_scene(7, 2 * np.pi / 3)
+    ra = geomfit.ransac_conic(arc, threshold=1.5, rng=3, backend=backend)
+    ra03 = geomfit.ransac_conic(arc, threshold=1.5, rng=3, backend=backend, closed_efficiency=0.3)
+    assert ra.n_trials == ra03.n_trials
+
+
+def test_closed_efficiency_validated():
+    with pytest.raises(InvalidParameterError, match="closed_efficiency"):
+        geomfit.ransac_conic(_ellipse_scene(1, 6.0), threshold=1.5, closed_efficiency=1.5)

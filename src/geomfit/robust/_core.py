@@ -198,6 +198,7 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
         k = min(int(o.preempt_points), n)
         pre = est.prepare(xn[np.sort(np.random.default_rng(n).choice(n, k, replace=False))])
     eta = float(o.sample_efficiency)
+    eta_closed = eta if o.closed_efficiency is None else float(o.closed_efficiency)
     best_u = None
     best_loss = math.inf
     best_r = None
@@ -246,7 +247,8 @@ def _consensus(est, x: np.ndarray, o: RobustOptions, rng) -> _Consensus:
                                         known=None if best_r is None else best_r <= t)
             if lj < best_loss:
                 best_u, best_loss, best_r = uj, lj, rj
-                needed = _trials_needed(int(np.sum(best_r <= t)), n, s, float(o.confidence), eta)
+                e = eta if not eta_closed > eta else est.efficiency(best_u, xn[best_r <= t], eta, eta_closed)
+                needed = _trials_needed(int(np.sum(best_r <= t)), n, s, float(o.confidence), e)
     if best_u is None:
         return _Consensus(None, np.zeros(n, bool), trials, n_cand, "no_valid_model", math.nan,
                           note=_notes.no_valid_model(trials))

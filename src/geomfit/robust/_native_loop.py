@@ -29,7 +29,7 @@ _SCORING_IDS = {"msac": 0, "ransac": 1, "lmeds": 2}
 _REASONS = ("converged", "max_trials", "too_few_points", "degenerate_data", "no_valid_model",
             "no_consensus")
 #: lengths of the option arrays and of the per-problem integer record
-_COLUMNS = (9, 20, 4)
+_COLUMNS = (10, 20, 4)
 
 
 def _kind(est):
@@ -83,7 +83,7 @@ def _pack(kind: int, o: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
     core = ids[o.core_method] if math.isfinite(float(o.influence)) else ids[o.lo_method]
     pf = np.array([t, ts, float(o.confidence), float(o.sample_efficiency), float(o.lo_multiplier),
                    float(o.lo_support), float(o.significance_band), float(o.influence),
-                   float(o.core_tol)], dtype=float)
+                   float(o.core_tol), _closed(o)], dtype=float)
     big = 2**62
     pi = np.array([
         _SCORING_IDS[o.scoring], min(int(o.min_trials), big), min(int(o.max_trials), big),
@@ -97,6 +97,11 @@ def _pack(kind: int, o: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
         min(int(o.influence_min_dof), 2**31 - 1), core,
     ], dtype=np.int64)
     return pf, pi
+
+
+def _closed(o: RobustOptions) -> float:
+    """``closed_efficiency``, else ``sample_efficiency``."""
+    return float(o.sample_efficiency if o.closed_efficiency is None else o.closed_efficiency)
 
 
 def _seed(rng) -> int:

@@ -28,6 +28,7 @@ identity point covariance), computed from the model's ``embed`` and ``jacobian_r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -392,7 +393,30 @@ class ConicEstimator(MinimalSolverEstimator):
 
     sample_size = 5
     max_solutions = 1
-    options = RobustOptions(lo_method="taubin", sample_efficiency=0.3)
+    options = RobustOptions(lo_method="taubin", sample_efficiency=0.3, closed_efficiency=1.0)
+    #: sectors of the parametric angle that the inliers of a closed consensus occupy
+    sectors = 12
+
+    def efficiency(self, u: np.ndarray, x_in: np.ndarray, eta: float, eta_closed: float) -> float:
+        """The sample efficiency of the adaptive count for the best model ``u`` (the
+        loop's normalized coordinates) with inliers ``x_in`` (M, 2): ``eta_closed`` where
+        ``u`` is an ellipse whose inliers occupy all :attr:`sectors` sectors of its
+        parametric angle (a closed consensus), else ``eta``
+        (native/include/geomfit/robust/models.hpp ConicRobust::efficiency)."""
+        a, b, c, d, e = (float(v) for v in u[:5])
+        f0 = float(self.model.f0)
+        det = a * c - b * b
+        if not det > 0 or x_in.shape[0] < self.sectors:
+            return eta
+        x0, y0 = f0 * (b * e - c * d) / det, f0 * (b * d - a * e) / det
+        th = 0.5 * math.atan2(2 * b, a - c)
+        cs, sn = math.cos(th), math.sin(th)
+        l1 = a * cs * cs + 2 * b * cs * sn + c * sn * sn
+        l2 = a * sn * sn - 2 * b * cs * sn + c * cs * cs
+        dx, dy = x_in[:, 0] - x0, x_in[:, 1] - y0
+        phi = np.arctan2(math.sqrt(abs(l2)) * (-sn * dx + cs * dy), math.sqrt(abs(l1)) * (cs * dx + sn * dy))
+        k = np.clip(((phi + math.pi) * (self.sectors / (2 * math.pi))).astype(int), 0, self.sectors - 1)
+        return eta_closed if np.unique(k).size == self.sectors else eta
 
     def degenerate(self, samples: np.ndarray) -> np.ndarray:
         return solvers.repeated_points(samples) | solvers.collinear_triples(samples)

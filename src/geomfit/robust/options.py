@@ -59,6 +59,11 @@ class RobustOptions:
         Fraction of all-inlier samples whose minimal model leads, after local
         optimization, to the right consensus; the adaptive count is computed for
         ``sample_efficiency * w^s`` (conic 0.3, fundamental matrix 0.5).
+    closed_efficiency : float in (0, 1] (ratio) or None
+        The same where the best model is a closed curve covered all round by its inliers
+        (conic: an ellipse whose inliers occupy all 12 sectors of its parametric angle,
+        :meth:`~geomfit.robust.ConicEstimator.efficiency`; any 5 of them are then spread
+        around it).  None: ``sample_efficiency`` (conic default 1.0).
     local_optimization : bool
         LO-RANSAC (Chum, Matas & Kittler 2003, Locally optimized RANSAC).
     lo_method : str
@@ -123,6 +128,7 @@ class RobustOptions:
     first_batch: int | None = None
     max_batch: int | None = None
     sample_efficiency: float | None = None
+    closed_efficiency: float | None = None
     local_optimization: bool | None = None
     lo_method: str | None = None
     lo_iterations: int | None = None
@@ -289,6 +295,10 @@ def _validate(o: RobustOptions) -> None:
     eff = _positive(o.sample_efficiency, "sample_efficiency must be in (0, 1], got {value!r}")
     if eff > 1:
         raise InvalidParameterError(f"sample_efficiency must be in (0, 1], got {o.sample_efficiency!r}")
+    if o.closed_efficiency is not None:
+        ce = _positive(o.closed_efficiency, "closed_efficiency must be in (0, 1] or None, got {value!r}")
+        if ce > 1:
+            raise InvalidParameterError(f"closed_efficiency must be in (0, 1] or None, got {o.closed_efficiency!r}")
     _positive(o.lo_multiplier, "lo_multiplier must be a number > 0, got {value!r}")
     _positive(o.lo_support, "lo_support must be a number > 0, got {value!r}")
     _positive(o.significance_band, "significance_band must be a number > 0, got {value!r}")

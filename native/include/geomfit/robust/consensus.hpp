@@ -33,6 +33,7 @@ struct Params {
   double threshold = 1.0, score_threshold = 1.5;
   int scoring = SC_MSAC;
   double confidence = 0.99, eta = 1.0;
+  double eta_closed = 1.0;  // eta where the best model closes (the model's efficiency())
   std::int64_t min_trials = 0, max_trials = 10000, first_batch = 32, max_batch = 512,
                batch_size = -1;  // -1: adaptive
   bool lo = true;
@@ -228,7 +229,8 @@ template <class M> class Consensus {
           std::copy(d2_.begin(), d2_.end(), bd2_.begin());
           best_in = count(bd2_.data(), t2_);
           have_best = true;
-          needed = trials_needed(best_in, N_, s, o_.confidence, o_.eta);
+          needed = trials_needed(best_in, N_, s, o_.confidence,
+                                 m_.efficiency(best_u, bd2_.data(), t2_, o_.eta, o_.eta_closed));
         }
       }
     }

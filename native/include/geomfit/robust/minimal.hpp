@@ -142,12 +142,12 @@ inline bool collinear(const double* p, int s) {
         const double abx = (p[2 * j] - p[2 * i]) * ie, aby = (p[2 * j + 1] - p[2 * i + 1]) * ie;
         const double acx = (p[2 * k] - p[2 * i]) * ie, acy = (p[2 * k + 1] - p[2 * i + 1]) * ie;
         const double bcx = acx - abx, bcy = acy - aby;
-        const double cross = std::fabs(abx * acy - aby * acx);
-        // (coordinates divided by the extent: the squares neither overflow nor underflow)
-        const double lab = std::sqrt(abx * abx + aby * aby), lac = std::sqrt(acx * acx + acy * acy),
-                     lbc = std::sqrt(bcx * bcx + bcy * bcy);
-        const double longest = std::max(std::max(lab * lac, lab * lbc), lac * lbc);
-        if (cross <= kCollinearSin * longest) return true;
+        const double cross = abx * acy - aby * acx;
+        // |cross| <= sin * max(|ab||ac|, |ab||bc|, |ac||bc|), squared (no square roots;
+        // coordinates divided by the extent: the fourth powers neither overflow nor underflow)
+        const double lab = abx * abx + aby * aby, lac = acx * acx + acy * acy, lbc = bcx * bcx + bcy * bcy;
+        const double longest2 = std::max(std::max(lab * lac, lab * lbc), lac * lbc);
+        if (cross * cross <= kCollinearSin * kCollinearSin * longest2) return true;
       }
   return false;
 }

@@ -73,6 +73,7 @@ struct FundRobust {
 
   int sample_size() const { return s; }
   bool degenerate(const double* p) const { return repeated(p, s, 4, 0, 2) || repeated(p, s, 4, 2, 2); }
+  double efficiency(const Vec<9>&, const double*, double, double eta, double) const { return eta; }
   int solve(const double* p, Vec<9>* out) const { return solve_fundamental(p, s, out); }
 
   // squared Sampson distances |p^T F p'|^2 / (|(F p')_12|^2 + |(F^T p)_12|^2) on the points
@@ -204,6 +205,36 @@ struct ConicRobust {
   int sample_size() const { return 5; }
   bool degenerate(const double* p) const { return repeated(p, 5, 2, 0, 2) || collinear(p, 5); }
   int solve(const double* p, Vec<6>* out) const { return solve_conic(p, out); }
+
+  // The sample efficiency of the adaptive count for the best model u (squared distances
+  // d2 of every point, inliers d2 <= t2): eta_closed where u is an ellipse whose inliers
+  // occupy all kSectors sectors of its parametric angle (a closed curve: any 5 of them are
+  // spread around it), else eta (an arc: 5 inliers bunched on it are often far off).
+  // robust/estimators.py ConicEstimator.efficiency
+  static constexpr int kSectors = 12;
+  double efficiency(const Vec<6>& u, const double* d2, double t2, double eta, double eta_closed) const {
+    if (!(eta_closed > eta)) return eta;
+    const double A = u[0], B = u[1], C = u[2], D = u[3], E = u[4];
+    const double det = A * C - B * B;
+    if (!(det > 0)) return eta;  // not an ellipse
+    const double x0 = (B * E - C * D) / det, y0 = (B * D - A * E) / det;
+    const double th = 0.5 * std::atan2(2 * B, A - C), c = std::cos(th), s = std::sin(th);
+    const double l1 = A * c * c + 2 * B * c * s + C * s * s, l2 = A * s * s - 2 * B * c * s + C * c * c;
+    const double r1 = std::sqrt(std::fabs(l1)), r2 = std::sqrt(std::fabs(l2));
+    unsigned seen = 0;
+    const unsigned all = (1u << kSectors) - 1u;
+    const int N = pts->N;
+    for (int a = 0; a < N && seen != all; ++a) {
+      if (!(d2[a] <= t2)) continue;
+      const std::size_t i = static_cast<std::size_t>(a);
+      const double dx = pts->cols[0][i] - x0, dy = pts->cols[1][i] - y0;
+      const double phi = std::atan2(r2 * (-s * dx + c * dy), r1 * (c * dx + s * dy));  // (-pi, pi]
+      int k = static_cast<int>((phi + M_PI) * (kSectors / (2 * M_PI)));
+      k = k < 0 ? 0 : (k >= kSectors ? kSectors - 1 : k);
+      seen |= 1u << k;
+    }
+    return seen == all ? eta_closed : eta;
+  }
 
   static void dist2_cols(const Vec<6>& u, const double* const* cl, int m, double* out) {
     const double* X = cl[0];
