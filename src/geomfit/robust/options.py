@@ -161,7 +161,25 @@ class RobustOptions:
 
     def set_fields(self) -> dict:
         """The fields that are not None."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        d = self.__dict__
+        return {k: v for k in _FIELD_NAMES if (v := d[k]) is not None}
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(RobustOptions))
+#: (model options object -> GENERIC merged with its set fields; the options are frozen)
+_BASE: dict[int, tuple[RobustOptions, dict]] = {}
+
+
+def _base_fields(model_options: RobustOptions) -> dict:
+    """:data:`GENERIC`'s set fields updated with ``model_options``' (cached per object)."""
+    hit = _BASE.get(id(model_options))
+    if hit is not None and hit[0] is model_options:
+        return hit[1]
+    merged = {**GENERIC.set_fields(), **model_options.set_fields()}
+    if len(_BASE) > 64:
+        _BASE.clear()
+    _BASE[id(model_options)] = (model_options, merged)
+    return merged
 
 
 #: the generic defaults (a model's ``options`` and the caller override them).  Notes:
@@ -229,7 +247,7 @@ def resolve(model_options: RobustOptions, user: RobustOptions, model) -> RobustO
     :func:`~geomfit.robust.estimators.default_final_method`)."""
     from .estimators import default_final_method
 
-    merged = {**GENERIC.set_fields(), **model_options.set_fields(), **user.set_fields()}
+    merged = {**_base_fields(model_options), **user.set_fields()}
     merged["rng"] = user.rng  # (never a model default)
     # an explicit lo_method is used on problems of every size unless small_lo_method is
     # also given
