@@ -270,13 +270,18 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
         "## ransac_conic: 200 points, 60% clutter, sigma 0.5 px, threshold 1.5 px, "
         f"{trials} data sets",
         "",
-        "| loop | time / call (ms, median) | recall | precision | oracle precision (band of the ML fit "
-        "to the true inliers) | precision - oracle |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| loop | time / call (ms, median) | trials (median) | recall | precision | oracle precision "
+        "(band of the ML fit to the true inliers) | precision - oracle |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    ts = {"native": [], "numpy": []}
-    tp = {"native": 0, "numpy": 0}
-    fp = {"native": 0, "numpy": 0}
+    # (the third row: the native loop at the count of an arc everywhere, closed_efficiency
+    # 0.3, as before the closed-consensus rule)
+    loops = {"native": {"backend": "native"}, "numpy": {"backend": "numpy"},
+             "native, closed_efficiency 0.3": {"backend": "native", "closed_efficiency": 0.3}}
+    ts = {b: [] for b in loops}
+    tp = {b: 0 for b in loops}
+    fp = {b: 0 for b in loops}
+    nt = {b: [] for b in loops}
     n_in = 0
     o_tp = o_fp = 0
     geomfit.ransac_conic(np.random.default_rng(0).uniform(0, 600, (200, 2)), threshold=1.5, rng=0)
@@ -293,15 +298,16 @@ def conic(trials: int, repeats: int = 3) -> list[str]:
         o_tp += int(np.sum(band & truth))
         o_fp += int(np.sum(band & ~truth))
         for b in ts:
-            r, dt = _timed(geomfit.ransac_conic, repeats, pts, threshold=1.5, rng=k, backend=b)
+            r, dt = _timed(geomfit.ransac_conic, repeats, pts, threshold=1.5, rng=k, **loops[b])
             ts[b].append(dt)
+            nt[b].append(int(r.n_trials))
             tp[b] += int(np.sum(r.inliers & truth))
             fp[b] += int(np.sum(r.inliers & ~truth))
     po = o_tp / max(o_tp + o_fp, 1)
     for b in ts:
         pb = tp[b] / max(tp[b] + fp[b], 1)
-        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {tp[b] / n_in:.4f} | {pb:.4f} | {po:.4f} "
-                     f"| {pb - po:+.4f} |")
+        lines.append(f"| {b} | {1e3 * np.median(ts[b]):.2f} | {np.median(nt[b]):.0f} | {tp[b] / n_in:.4f} "
+                     f"| {pb:.4f} | {po:.4f} | {pb - po:+.4f} |")
     return lines
 
 
