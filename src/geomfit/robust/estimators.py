@@ -385,7 +385,12 @@ class ConicEstimator(MinimalSolverEstimator):
     ellipse, sigma 0.5 px, threshold 1.5 px: about 2/3 of the all-inlier samples with at
     least 20 inliers lead local optimization to the true consensus), so the adaptive number
     of trials is computed for 0.3 times the textbook success rate (0.5 still left one
-    catastrophic failure in 500 trials of that scene).  Local optimization uses ``taubin``
+    catastrophic failure in 500 trials of that scene).  ``closed_efficiency = 1.0``: once
+    the best model is an ellipse whose inliers occupy all :attr:`sectors` sectors of its
+    parametric angle (:meth:`efficiency`), any 5 of them are spread around it and the
+    textbook rate applies (bench conic scene, 80 points on a full ellipse + 120 clutter:
+    trials 1323 -> 396, no miss in 1000 seeds, the same precision; docs/robust.md).
+    Local optimization uses ``taubin``
     (cheap, nearly unbiased; the final refit is ``ml``).  Deletion residuals off: for
     conics they do not help (500 trials of the arc scene: 1.050 vs 1.045 times the clean
     ``ml`` RMS).
