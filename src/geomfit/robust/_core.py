@@ -479,8 +479,9 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         if influence:
             wts = w_n
         fin_count = fin_all.sum(axis=-1)
-        for i in np.flatnonzero((reasons == "too_few_points") & (fin_count < npts)):
-            notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+        if np.any(fin_count < npts):
+            for i in np.flatnonzero(_among(reasons, ("too_few_points",)) & (fin_count < npts)):
+                notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
     gen = None if use_native else np.random.default_rng(o.rng)
     for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)

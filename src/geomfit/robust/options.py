@@ -238,6 +238,8 @@ def from_keywords(options: RobustOptions | None, kwargs: dict) -> RobustOptions:
             kw["influence"] = math.inf
     kw = {k: v for k, v in kw.items() if v is not None}
     _check_names(kw)
+    if options is None and base.influence is None:  # (one construction instead of two)
+        return RobustOptions(**kw)
     return dataclasses.replace(base, **kw)
 
 
