@@ -28,6 +28,7 @@ identity point covariance), computed from the model's ``embed`` and ``jacobian_r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -384,7 +385,12 @@ class ConicEstimator(MinimalSolverEstimator):
     ellipse, sigma 0.5 px, threshold 1.5 px: about 2/3 of the all-inlier samples with at
     least 20 inliers lead local optimization to the true consensus), so the adaptive number
     of trials is computed for 0.3 times the textbook success rate (0.5 still left one
-    catastrophic failure in 500 trials of that scene).  Local optimization uses ``taubin``
+    catastrophic failure in 500 trials of that scene).  ``closed_efficiency = 1.0``: once
+    the best model is an ellipse whose inliers occupy all :attr:`sectors` sectors of its
+    parametric angle (:meth:`efficiency`), any 5 of them are spread around it and the
+    textbook rate applies (bench conic scene, 80 points on a full ellipse + 120 clutter:
+    trials 1323 -> 396, no miss in 1000 seeds, the same precision; docs/robust.md).
+    Local optimization uses ``taubin``
     (cheap, nearly unbiased; the final refit is ``ml``).  Deletion residuals off: for
     conics they do not help (500 trials of the arc scene: 1.050 vs 1.045 times the clean
     ``ml`` RMS).
@@ -392,7 +398,30 @@ class ConicEstimator(MinimalSolverEstimator):
 
     sample_size = 5
     max_solutions = 1
-    options = RobustOptions(lo_method="taubin", sample_efficiency=0.3)
+    options = RobustOptions(lo_method="taubin", sample_efficiency=0.3, closed_efficiency=1.0)
+    #: sectors of the parametric angle that the inliers of a closed consensus occupy
+    sectors = 12
+
+    def efficiency(self, u: np.ndarray, x_in: np.ndarray, eta: float, eta_closed: float) -> float:
+        """The sample efficiency of the adaptive count for the best model ``u`` (the
+        loop's normalized coordinates) with inliers ``x_in`` (M, 2): ``eta_closed`` where
+        ``u`` is an ellipse whose inliers occupy all :attr:`sectors` sectors of its
+        parametric angle (a closed consensus), else ``eta``
+        (native/include/geomfit/robust/models.hpp ConicRobust::efficiency)."""
+        a, b, c, d, e = (float(v) for v in u[:5])
+        f0 = float(self.model.f0)
+        det = a * c - b * b
+        if not det > 0 or x_in.shape[0] < self.sectors:
+            return eta
+        x0, y0 = f0 * (b * e - c * d) / det, f0 * (b * d - a * e) / det
+        th = 0.5 * math.atan2(2 * b, a - c)
+        cs, sn = math.cos(th), math.sin(th)
+        l1 = a * cs * cs + 2 * b * cs * sn + c * sn * sn
+        l2 = a * sn * sn - 2 * b * cs * sn + c * cs * cs
+        dx, dy = x_in[:, 0] - x0, x_in[:, 1] - y0
+        phi = np.arctan2(math.sqrt(abs(l2)) * (-sn * dx + cs * dy), math.sqrt(abs(l1)) * (cs * dx + sn * dy))
+        k = np.clip(((phi + math.pi) * (self.sectors / (2 * math.pi))).astype(int), 0, self.sectors - 1)
+        return eta_closed if np.unique(k).size == self.sectors else eta
 
     def degenerate(self, samples: np.ndarray) -> np.ndarray:
         return solvers.repeated_points(samples) | solvers.collinear_triples(samples)

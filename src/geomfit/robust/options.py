@@ -59,6 +59,11 @@ class RobustOptions:
         Fraction of all-inlier samples whose minimal model leads, after local
         optimization, to the right consensus; the adaptive count is computed for
         ``sample_efficiency * w^s`` (conic 0.3, fundamental matrix 0.5).
+    closed_efficiency : float in (0, 1] (ratio) or None
+        The same where the best model is a closed curve covered all round by its inliers
+        (conic: an ellipse whose inliers occupy all 12 sectors of its parametric angle,
+        :meth:`~geomfit.robust.ConicEstimator.efficiency`; any 5 of them are then spread
+        around it).  None: ``sample_efficiency`` (conic default 1.0).
     local_optimization : bool
         LO-RANSAC (Chum, Matas & Kittler 2003, Locally optimized RANSAC).
     lo_method : str
@@ -123,6 +128,7 @@ class RobustOptions:
     first_batch: int | None = None
     max_batch: int | None = None
     sample_efficiency: float | None = None
+    closed_efficiency: float | None = None
     local_optimization: bool | None = None
     lo_method: str | None = None
     lo_iterations: int | None = None
@@ -155,7 +161,25 @@ class RobustOptions:
 
     def set_fields(self) -> dict:
         """The fields that are not None."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        d = self.__dict__
+        return {k: v for k in _FIELD_NAMES if (v := d[k]) is not None}
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(RobustOptions))
+#: (model options object -> GENERIC merged with its set fields; the options are frozen)
+_BASE: dict[int, tuple[RobustOptions, dict]] = {}
+
+
+def _base_fields(model_options: RobustOptions) -> dict:
+    """:data:`GENERIC`'s set fields updated with ``model_options``' (cached per object)."""
+    hit = _BASE.get(id(model_options))
+    if hit is not None and hit[0] is model_options:
+        return hit[1]
+    merged = {**GENERIC.set_fields(), **model_options.set_fields()}
+    if len(_BASE) > 64:
+        _BASE.clear()
+    _BASE[id(model_options)] = (model_options, merged)
+    return merged
 
 
 #: the generic defaults (a model's ``options`` and the caller override them).  Notes:
@@ -214,6 +238,8 @@ def from_keywords(options: RobustOptions | None, kwargs: dict) -> RobustOptions:
             kw["influence"] = math.inf
     kw = {k: v for k, v in kw.items() if v is not None}
     _check_names(kw)
+    if options is None and base.influence is None:  # (one construction instead of two)
+        return RobustOptions(**kw)
     return dataclasses.replace(base, **kw)
 
 
@@ -223,7 +249,7 @@ def resolve(model_options: RobustOptions, user: RobustOptions, model) -> RobustO
     :func:`~geomfit.robust.estimators.default_final_method`)."""
     from .estimators import default_final_method
 
-    merged = {**GENERIC.set_fields(), **model_options.set_fields(), **user.set_fields()}
+    merged = {**_base_fields(model_options), **user.set_fields()}
     merged["rng"] = user.rng  # (never a model default)
     # an explicit lo_method is used on problems of every size unless small_lo_method is
     # also given
@@ -289,6 +315,10 @@ def _validate(o: RobustOptions) -> None:
     eff = _positive(o.sample_efficiency, "sample_efficiency must be in (0, 1], got {value!r}")
     if eff > 1:
         raise InvalidParameterError(f"sample_efficiency must be in (0, 1], got {o.sample_efficiency!r}")
+    if o.closed_efficiency is not None:
+        ce = _positive(o.closed_efficiency, "closed_efficiency must be in (0, 1] or None, got {value!r}")
+        if ce > 1:
+            raise InvalidParameterError(f"closed_efficiency must be in (0, 1] or None, got {o.closed_efficiency!r}")
     _positive(o.lo_multiplier, "lo_multiplier must be a number > 0, got {value!r}")
     _positive(o.lo_support, "lo_support must be a number > 0, got {value!r}")
     _positive(o.significance_band, "significance_band must be a number > 0, got {value!r}")
