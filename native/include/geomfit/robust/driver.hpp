@@ -45,6 +45,31 @@ template <int n> inline void write_early(int reason, int N, const ProblemOut<n>&
   write_result<n>(r, N, o, nan, nan);
 }
 
+// The loop on the points (N, d) shifted by the centre c (d values) and divided by m.scale;
+// the estimates written back in the caller's coordinates.
+template <class Robust>
+inline void run_normalized(const double* x, int N, const double* c, Robust& m, const Params& o,
+                           std::uint64_t problem, Workspace& ws, const ProblemOut<Robust::n>& out) {
+  constexpr int n = Robust::n, d = Robust::d;
+  Points<d> pts;
+  pts.N = N;
+  pts.x.resize(static_cast<std::size_t>(d * N));
+  const double ir = 1.0 / m.scale;
+  for (int a = 0; a < N; ++a)
+    for (int k = 0; k < d; ++k)
+      pts.x[static_cast<std::size_t>(d * a + k)] = (x[d * a + k] - c[k]) * ir;
+  pts.set_cols();
+  m.pts = &pts;
+  Consensus<Robust> loop(m, pts, o, ws, problem);
+  const Result<n> r = loop.run(o.threshold / m.scale, o.score_threshold / m.scale);
+  Vec<n> mu, su;
+  mu.fill(kNaN);
+  su.fill(kNaN);
+  if (r.has_u) mu = m.to_user(r.u);
+  if (r.has_start) su = m.to_user(r.start);
+  write_result<n>(r, N, out, mu, su);
+}
+
 // x (N, 4) finite correspondences in pixels; s = 7 or 8
 inline void consensus_fundamental(const double* x, int N, const Params& o, int s, double f0,
                                   std::uint64_t problem, Workspace& ws, const ProblemOut<9>& out) {
@@ -67,22 +92,7 @@ inline void consensus_fundamental(const double* x, int N, const Params& o, int s
   double rms;
   fundamental_normalization(x, w.data(), N, m.c, rms);
   m.scale = rms > 0 && std::isfinite(rms) ? rms : 1.0;
-  Points<4> pts;
-  pts.N = N;
-  pts.x.resize(static_cast<std::size_t>(4 * N));
-  const double ir = 1.0 / m.scale;
-  for (int a = 0; a < N; ++a)
-    for (int k = 0; k < 4; ++k) pts.x[static_cast<std::size_t>(4 * a + k)] = (x[4 * a + k] - m.c[k]) * ir;
-  pts.set_cols();
-  m.pts = &pts;
-  Consensus<FundRobust> loop(m, pts, o, ws, problem);
-  const Result<9> r = loop.run(o.threshold / m.scale, o.score_threshold / m.scale);
-  Vec<9> mu, su;
-  mu.fill(kNaN);
-  su.fill(kNaN);
-  if (r.has_u) mu = m.to_user(r.u);
-  if (r.has_start) su = m.to_user(r.start);
-  write_result<9>(r, N, out, mu, su);
+  run_normalized(x, N, m.c, m, o, problem, ws, out);
 }
 
 // x (N, 2) finite points in pixels
@@ -97,24 +107,8 @@ inline void consensus_conic(const double* x, int N, const Params& o, double f0, 
   double rms;
   conic_normalization(x, w.data(), N, static_cast<double>(N), sx, sy, m.cx, m.cy, rms, false);
   m.scale = rms > 0 && std::isfinite(rms) ? rms : 1.0;
-  Points<2> pts;
-  pts.N = N;
-  pts.x.resize(static_cast<std::size_t>(2 * N));
-  const double ir = 1.0 / m.scale;
-  for (int a = 0; a < N; ++a) {
-    pts.x[static_cast<std::size_t>(2 * a)] = (x[2 * a] - m.cx) * ir;
-    pts.x[static_cast<std::size_t>(2 * a + 1)] = (x[2 * a + 1] - m.cy) * ir;
-  }
-  pts.set_cols();
-  m.pts = &pts;
-  Consensus<ConicRobust> loop(m, pts, o, ws, problem);
-  const Result<6> r = loop.run(o.threshold / m.scale, o.score_threshold / m.scale);
-  Vec<6> mu, su;
-  mu.fill(kNaN);
-  su.fill(kNaN);
-  if (r.has_u) mu = m.to_user(r.u);
-  if (r.has_start) su = m.to_user(r.start);
-  write_result<6>(r, N, out, mu, su);
+  const double c[2] = {m.cx, m.cy};
+  run_normalized(x, N, c, m, o, problem, ws, out);
 }
 
 }  // namespace robust

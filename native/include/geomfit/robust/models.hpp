@@ -65,6 +65,17 @@ template <class Q, class O> inline double msac_blocks(int m, double bound, Q qua
   return acc;
 }
 
+// xi_a and T_a^T u of point a of the normalized points x (N, Model::d), at f0 = 1 (the
+// leverages of the bounded-influence step)
+template <class Model>
+inline void xi_tu_of(const double* x, int a, const Vec<Model::n>& u, double* xi, double* tu) {
+  Model m;
+  m.f0 = 1.0;
+  const double* xa = x + Model::d * a;
+  m.embed(xa, xi);
+  m.jac_rows_dot(xa, u, tu);
+}
+
 struct FundRobust {
   static constexpr int n = 9, d = 4, dof = 7, Kmax = 3;
   int s = 7;            // 7 or 8 (the solver)
@@ -180,11 +191,7 @@ struct FundRobust {
   }
   // xi_a and T_a^T u (the leverages)
   void xi_tu(int a, const Vec<9>& u, double* xi, double* tu) const {
-    Fundamental m;
-    m.f0 = 1.0;
-    const double* xa = pts->x.data() + 4 * a;
-    m.embed(xa, xi);
-    m.jac_rows_dot(xa, u, tu);
+    xi_tu_of<Fundamental>(pts->x.data(), a, u, xi, tu);
   }
   static constexpr int tu_dim = 4;
 
@@ -315,11 +322,7 @@ struct ConicRobust {
 
   static Mat<6> projector(const Vec<6>& u) { return tangent_projector<6>(u); }
   void xi_tu(int a, const Vec<6>& u, double* xi, double* tu) const {
-    Conic m;
-    m.f0 = 1.0;
-    const double* xa = pts->x.data() + 2 * a;
-    m.embed(xa, xi);
-    m.jac_rows_dot(xa, u, tu);
+    xi_tu_of<Conic>(pts->x.data(), a, u, xi, tu);
   }
   static constexpr int tu_dim = 2;
 
