@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "geomfit/image/arcs.hpp"
+#include "geomfit/image/bridge.hpp"
 #include "geomfit/image/chains.hpp"
 #include "geomfit/image/conic_geometry.hpp"
 #include "geomfit/image/conics.hpp"
@@ -130,6 +131,32 @@ nb::ndarray<nb::numpy, bool> convex_pairs(D3 x, D3 nin, I1 ii, I1 jj, double tol
                                  static_cast<std::int64_t>(p), tol, out);
   }
   return nb::ndarray<nb::numpy, bool>(out, {p}, owner);
+}
+
+// bridge: an ellipse (centre, semi-axes, angle) with nb bins, the pair's arcs pa, pb and
+// the points pts (N, 2), the image shape (h, w; h < 0: none), the smoothed image (or
+// None), its sigma, the eight settings (margin, inside, occluded_bridge, occluded_dist,
+// occluded_gap_dist, occluded_edge, occluded_diff, occluded_support) and need (NaN: none)
+// -> the covered fraction (geomfit.image.detect.evidence.bridge)
+double bridge(double cx, double cy, double a, double b, double angle, std::int64_t nbins, D2 pa, D2 pb, D2 pts,
+              std::int64_t h, std::int64_t w, std::optional<Img> smooth, double sigma, D1 settings, double need) {
+  if (pa.shape(1) != 2 || pb.shape(1) != 2 || pts.shape(1) != 2) throw std::invalid_argument("points must be (N, 2)");
+  if (nbins < 1 || nbins > (std::int64_t{1} << 26)) throw std::invalid_argument("nbins must be in [1, 2**26]");
+  if (settings.shape(0) != 8) throw std::invalid_argument("settings must have 8 values");
+  const double* img = nullptr;
+  std::int64_t ih = h, iw = w;
+  if (smooth) {
+    ih = static_cast<std::int64_t>(smooth->shape(0));
+    iw = static_cast<std::int64_t>(smooth->shape(1));
+    if (ih < 1 || iw < 1) throw std::invalid_argument("the smoothed image is empty");
+    img = smooth->data();
+  }
+  const double* s = settings.data();
+  const geomfit::image::BridgeParams p{s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]};
+  nb::gil_scoped_release release;
+  return geomfit::image::bridge(cx, cy, a, b, angle, nbins, pa.data(), static_cast<std::int64_t>(pa.shape(0)),
+                                pb.data(), static_cast<std::int64_t>(pb.shape(0)), pts.data(),
+                                static_cast<std::int64_t>(pts.shape(0)), h >= 0, h, w, img, ih, iw, sigma, p, need);
 }
 
 // correlate1d: a (H, W), odd-length symmetric (sym 1) or antisymmetric (sym -1) weights,
@@ -343,6 +370,10 @@ void bind_image(nb::module_& m) {
   m.def("ring_many", &ring_many, nb::arg("cx"), nb::arg("cy"), nb::arg("cells"), nb::arg("start"),
         nb::arg("order"), nb::arg("half"), nb::arg("center"), nb::arg("semi"), nb::arg("ct"), nb::arg("st"),
         nb::arg("tol"), "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many)");
+  m.def("bridge", &bridge, nb::arg("cx"), nb::arg("cy"), nb::arg("a"), nb::arg("b"), nb::arg("angle"),
+        nb::arg("nbins"), nb::arg("pa"), nb::arg("pb"), nb::arg("pts"), nb::arg("h"), nb::arg("w"),
+        nb::arg("smooth").none(), nb::arg("sigma"), nb::arg("settings"), nb::arg("need"),
+        "the bridge test of an arc pair's ellipse (geomfit.image.detect.evidence.bridge)");
   m.def("convex_pairs", &convex_pairs, nb::arg("x"), nb::arg("nin"), nb::arg("ii"), nb::arg("jj"), nb::arg("tol"),
         "the convexity test of arc pairs (geomfit.image.detect.hypotheses.convex_pairs)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),

@@ -624,3 +624,92 @@ def test_diff_medians_are_numpy_medians(shape, kind):
         return
     med = np.median(d)
     assert got[0] == med and got[1] == np.median(np.abs(d - med))
+
+
+# --- the bridge test of arc pairs -----------------------------------------------------------
+
+def _bridge_case(rng, a, b, gaps, noise, n_pts, shape, with_smooth):
+    """An ellipse, two arcs on it, points on the rest (some gaps), and a smoothed image with
+    the ellipse drawn (and an occluder)."""
+    from geomfit.image import _ndi
+
+    cen = np.array([rng.uniform(-10, shape[1] + 10), rng.uniform(-10, shape[0] + 10)])
+    ang = rng.uniform(-np.pi, np.pi)
+    t0 = rng.uniform(-np.pi, np.pi)
+
+    def on(t):
+        x = a * np.cos(t) + rng.normal(0, noise, t.size)
+        y = b * np.sin(t) + rng.normal(0, noise, t.size)
+        return np.stack([cen[0] + x * np.cos(ang) - y * np.sin(ang), cen[1] + x * np.sin(ang) + y * np.cos(ang)], -1)
+
+    pa = on(t0 + np.linspace(0, rng.uniform(0.1, 1.5), rng.integers(0, 40)))
+    pb = on(t0 + np.pi + np.linspace(0, rng.uniform(0.1, 1.5), rng.integers(0, 40)))
+    t = rng.uniform(-np.pi, np.pi, n_pts)
+    for _ in range(gaps):
+        g0 = rng.uniform(-np.pi, np.pi)
+        t = t[np.abs(np.angle(np.exp(1j * (t - g0)))) > rng.uniform(0.1, 1.0)]
+    pts = np.concatenate([on(t), pa[: pa.shape[0] // 2]])
+    smooth = None
+    if with_smooth:
+        yy, xx = np.mgrid[: shape[0], : shape[1]]
+        dx, dy = xx - cen[0], yy - cen[1]
+        u = (dx * np.cos(ang) + dy * np.sin(ang)) / a
+        v = (-dx * np.sin(ang) + dy * np.cos(ang)) / b
+        img = np.where(u * u + v * v < 1, 0.8, 0.2) + rng.normal(0, 0.02, shape)
+        img[(xx > cen[0]) & (np.abs(yy - cen[1]) < b / 3)] = rng.choice([0.5, 0.8, 0.2])  # an occluder
+        smooth = _ndi.gaussian_filter(img, 1.5, (0, 0))
+    return cen, (a, b), ang, pa, pb, pts, smooth
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(2.0, 80.0), st.floats(0.2, 1.0), st.integers(0, 4),
+       st.sampled_from([0.0, 0.3, 2.0]), st.integers(0, 400), st.booleans(), st.booleans(),
+       st.sampled_from([None, 0.4, 0.8, 1.0]), st.sampled_from([-1.0, 0.0, 2.0]))
+def test_bridge_native_is_the_numpy_code(seed, a, ratio, gaps, noise, n_pts, use_shape, use_smooth, need,
+                                          margin):
+    from geomfit.image import DetectorParams
+    from geomfit.image.detect.evidence import bridge, bridge_numpy
+
+    rng = np.random.default_rng(seed)
+    shape = (60, 80)
+    cen, semi, ang, pa, pb, pts, smooth = _bridge_case(rng, a, a * ratio, gaps, noise, n_pts, shape, use_smooth)
+    p = DetectorParams(bridge_margin=margin, occluded_support=rng.choice([0.0, 0.25]))
+    kw = dict(shape=shape if use_shape else None, smooth=smooth, sigma=1.5, p=p, need=need)
+    ref = bridge_numpy(cen, semi, ang, pa, pb, pts, **kw)
+    got = bridge(cen, semi, ang, pa, pb, pts, **kw)
+    assert _kernels.native() is None or got == ref
+
+
+def test_bridge_kernel_on_bad_input():
+    from geomfit.image import DetectorParams
+    from geomfit.image.detect.evidence import bridge, bridge_numpy
+
+    rng = np.random.default_rng(3)
+    cen, semi, ang, pa, pb, pts, smooth = _bridge_case(rng, 20.0, 12.0, 2, 0.3, 200, (60, 80), True)
+    p = DetectorParams()
+    for bad in [np.nan, np.inf, -np.inf, 1e300]:
+        for which in range(3):
+            arrs = [pa.copy(), pb.copy(), pts.copy()]
+            arrs[which][::3] = bad
+            sm = smooth.copy()
+            sm[::7, ::5] = bad
+            for img in (smooth, sm):
+                kw = dict(shape=(60, 80), smooth=img, sigma=1.5, p=p)
+                with np.errstate(all="ignore"):
+                    ref = bridge_numpy(cen, semi, ang, *arrs, **kw)
+                got = bridge(cen, semi, ang, *arrs, **kw)
+                assert (got == ref) or (np.isnan(got) and np.isnan(ref))
+    empty = np.zeros((0, 2))
+    for arrs in [(empty, empty, empty), (pa, empty, pts), (empty, pb, empty)]:
+        with np.errstate(all="ignore"):
+            ref = bridge_numpy(cen, semi, ang, *arrs, shape=(60, 80), smooth=smooth, p=p)
+        assert bridge(cen, semi, ang, *arrs, shape=(60, 80), smooth=smooth, p=p) == ref
+    mod = _kernels.native()
+    if mod is not None and hasattr(mod, "bridge"):
+        s8 = np.zeros(8)
+        with pytest.raises(ValueError):
+            mod.bridge(0.0, 0.0, 1.0, 1.0, 0.0, 36, np.zeros((3, 3)), empty, empty, -1, -1, None, 1.5, s8, np.nan)
+        with pytest.raises(ValueError):
+            mod.bridge(0.0, 0.0, 1.0, 1.0, 0.0, 0, empty, empty, empty, -1, -1, None, 1.5, s8, np.nan)
+        with pytest.raises(ValueError):
+            mod.bridge(0.0, 0.0, 1.0, 1.0, 0.0, 36, empty, empty, empty, -1, -1, None, 1.5, np.zeros(3), np.nan)

@@ -245,3 +245,22 @@ def convex_pairs(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray,
         return None
     return mod.convex_pairs(_c(x, np.float64), _c(nin, np.float64), _c(ii, np.int64).reshape(-1),
                             _c(jj, np.int64).reshape(-1), float(tol))
+
+
+def bridge(center, semi, angle: float, nbins: int, pa, pb, pts, shape, smooth, sigma: float, p,
+           need) -> float | None:
+    """:func:`geomfit.image.detect.evidence.bridge_numpy` natively (the same value; None
+    when the kernel is off or missing)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "bridge") or not 1 <= nbins <= 2**26:
+        return None
+    h, w = (-1, -1) if shape is None else (int(shape[0]), int(shape[1]))
+    sm = None if smooth is None else _c(smooth, np.float64)
+    if sm is not None and (sm.ndim != 2 or sm.size == 0):
+        return None
+    settings = np.array([p.bridge_margin, p.bridge_inside, p.occluded_bridge, p.occluded_dist, p.occluded_gap_dist,
+                         p.occluded_edge, p.occluded_diff, p.occluded_support], dtype=np.float64)
+    return mod.bridge(float(center[0]), float(center[1]), float(semi[0]), float(semi[1]), float(angle), int(nbins),
+                      _c(pa, np.float64).reshape(-1, 2), _c(pb, np.float64).reshape(-1, 2),
+                      _c(pts, np.float64).reshape(-1, 2), h, w, sm, float(sigma), settings,
+                      float("nan") if need is None else float(need))

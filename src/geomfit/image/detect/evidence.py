@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _ndi
+from .. import _kernels, _ndi
 from .conics import BoxQuery, RingQuery, conic_eval, ellipses_of, on_conic, outward, perimeter
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
 
-__all__ = ["support", "bridge", "bridge_args", "occluded_bins", "gather", "interfered", "explained",
+__all__ = ["support", "bridge", "bridge_numpy", "bridge_args", "occluded_bins", "gather", "interfered", "explained",
            "polarity"]
 
 
@@ -52,6 +52,22 @@ def support(center, semi, angle, pts: np.ndarray) -> float:
 def bridge(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray,
            shape: tuple[int, int] | None = None, smooth: np.ndarray | None = None,
            sigma: float = 1.5, p=None, need: float | None = None) -> float:
+    """:func:`bridge_numpy`'s value, by the native kernel where it is on (one call per
+    ellipse, the same value)."""
+    if p is None:
+        from .params import DetectorParams
+
+        p = DetectorParams()
+    a, b = float(semi[0]), float(semi[1])
+    r = _kernels.bridge(center, (a, b), float(angle), _bins(a, b), pa, pb, pts, shape, smooth, sigma, p, need)
+    if r is not None:
+        return r
+    return bridge_numpy(center, semi, angle, pa, pb, pts, shape, smooth, sigma, p, need)
+
+
+def bridge_numpy(center, semi, angle, pa: np.ndarray, pb: np.ndarray, pts: np.ndarray,
+                 shape: tuple[int, int] | None = None, smooth: np.ndarray | None = None,
+                 sigma: float = 1.5, p=None, need: float | None = None) -> float:
     """Fraction of an angular gap between two arcs ``pa``, ``pb`` on an ellipse that the
     points ``pts`` cover, the better covered of the two gaps (bins as in :func:`support`,
     arc-length weighted; 1 when the arcs leave no gap on one side).  With the image
