@@ -680,6 +680,21 @@ def test_bridge_native_is_the_numpy_code(seed, a, ratio, gaps, noise, n_pts, use
     assert _kernels.native() is None or got == ref
 
 
+def test_bridge_with_an_empty_arc_warns_nothing():
+    """One arc without points (hypothesis found it: seed 25414, n_pts 2): the NumPy
+    reference read the median of an empty slice (a RuntimeWarning, an error here); both
+    give the same coverage without a warning."""
+    from geomfit.image import DetectorParams
+    from geomfit.image.detect.evidence import bridge, bridge_numpy
+
+    rng = np.random.default_rng(25414)
+    cen, semi, ang, pa, pb, pts, smooth = _bridge_case(rng, 36.0, 36.0, 0, 0.0, 2, (60, 80), True)
+    assert pa.shape[0] == 0
+    p = DetectorParams(bridge_margin=-1.0, occluded_support=rng.choice([0.0, 0.25]))
+    kw = dict(shape=None, smooth=smooth, sigma=1.5, p=p, need=None)
+    assert bridge(cen, semi, ang, pa, pb, pts, **kw) == bridge_numpy(cen, semi, ang, pa, pb, pts, **kw)
+
+
 def test_bridge_kernel_on_bad_input():
     from geomfit.image import DetectorParams
     from geomfit.image.detect.evidence import bridge, bridge_numpy
