@@ -20,6 +20,19 @@ if _HERE not in sys.path:
 
 from _helpers import DATA, ROOT, shared_data  # noqa: E402
 
+# Hypothesis: `.ci/run` sets HYPOTHESIS_PROFILE=ci, the same examples on every run (a CI
+# result does not depend on the luck of the draw); elsewhere each run draws new examples,
+# so local runs keep exploring (a failure prints its example, to add as a regression test).
+try:
+    import os
+
+    from hypothesis import settings
+
+    settings.register_profile("ci", derandomize=True, print_blob=True)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+except ImportError:  # hypothesis is a test extra; the files that use it import it themselves
+    pass
+
 
 @pytest.fixture
 def rng():
