@@ -36,25 +36,59 @@ from .hypotheses import (
 from .merge import close, merge_fragments, merge_strokes, similar
 from .refine import fit_hypotheses, make_ellipse, trim
 
-__all__ = ["grow_and_fit", "accept", "pair_pass", "reconsider", "distinct"]
+__all__ = ["grow_and_fit", "accept", "pair_pass", "reconsider", "distinct", "distinct_dense"]
 
 
 def distinct(member: np.ndarray, alen: np.ndarray) -> np.ndarray:
     """Rows of ``member`` (H, A) to keep: the first of each set of identical hypotheses,
-    and not one whose arcs (weighted by length ``alen``) a bigger one contains."""
+    and not one whose arcs (weighted by length ``alen``) a bigger one contains.
+
+    The shared lengths of every two rows are summed over the arcs they share (each arc:
+    its rows, all pairs of them), not by a dense (H, A) x (A, H) product: the product goes
+    to a threaded BLAS, whose threads' wake-ups cost 15-40 ms a call on a busy machine
+    (coffee: 118 of its ~1.5 s; 2 ms with one BLAS thread).  :func:`distinct_dense` is
+    the product, the reference."""
     if member.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    # (rows as bytes: np.unique(axis=0) on the bool matrix sorts structured rows, 10-50x slower)
-    packed = np.ascontiguousarray(np.packbits(member, axis=1))
-    rows = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
-    _, first = np.unique(rows, return_index=True)
-    keep = np.sort(first)
+    keep = _first_rows(member)
+    m = member[keep]
+    h = m.shape[0]
+    row, arc = np.nonzero(m)
+    order = np.argsort(arc, kind="stable")
+    row, arc = row[order], arc[order]
+    cnt = np.bincount(arc, minlength=m.shape[1])
+    start = np.cumsum(cnt) - cnt
+    k = cnt[arc]  # each (row, arc) entry pairs with the k rows of its arc
+    tot = int(k.sum())
+    pos = np.arange(tot) - np.repeat(np.cumsum(k) - k, k)
+    ii = np.repeat(row, k)
+    jj = row[np.repeat(start[arc], k) + pos]
+    inter = np.bincount(ii * h + jj, weights=np.repeat(alen[arc], k), minlength=h * h).reshape(h, h)
+    size = (m * alen[None, :]).sum(-1)
+    sub = (inter >= size[:, None] - 1e-9) & (size[None, :] > size[:, None] + 1e-9)
+    return keep[~sub.any(-1)]
+
+
+def distinct_dense(member: np.ndarray, alen: np.ndarray) -> np.ndarray:
+    """:func:`distinct` by the dense product of the rows (the reference)."""
+    if member.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    keep = _first_rows(member)
     m = member[keep]
     wlen = m * alen[None, :]
     inter = wlen @ m.T.astype(float)
     size = wlen.sum(-1)
     sub = (inter >= size[:, None] - 1e-9) & (size[None, :] > size[:, None] + 1e-9)
     return keep[~sub.any(-1)]
+
+
+def _first_rows(member: np.ndarray) -> np.ndarray:
+    """The first of each set of identical rows of ``member``, in order."""
+    # (rows as bytes: np.unique(axis=0) on the bool matrix sorts structured rows, 10-50x slower)
+    packed = np.ascontiguousarray(np.packbits(member, axis=1))
+    rows = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+    _, first = np.unique(rows, return_index=True)
+    return np.sort(first)
 
 
 def grow_and_fit(S: Scale, joined=None, preclaimed: np.ndarray | None = None) -> list:

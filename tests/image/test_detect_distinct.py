@@ -1,0 +1,36 @@
+"""``distinct`` (the hypotheses kept before the final fits) against its dense reference."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from geomfit.image.detect.passes import distinct, distinct_dense
+
+
+def _case(seed: int, h: int, a: int, per: int, integer: bool):
+    rng = np.random.default_rng(seed)
+    m = np.zeros((h, a), dtype=bool)
+    for i in range(h):
+        m[i, rng.choice(a, size=min(a, int(rng.integers(0, per + 1))), replace=False)] = True
+    if h > 1:  # copies and subsets of other rows
+        m[rng.integers(0, h, size=h // 3)] = m[rng.integers(0, h, size=h // 3)]
+        sub = rng.integers(0, h, size=h // 3)
+        m[sub] &= rng.random((sub.size, a)) < 0.5
+    alen = rng.integers(1, 6, size=a).astype(float) if integer else rng.random(a) * 50 + 1e-3
+    return m, alen
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 40), st.integers(1, 30), st.integers(0, 6), st.booleans())
+def test_distinct_matches_dense(seed, h, a, per, integer):
+    m, alen = _case(seed, h, a, per, integer)
+    np.testing.assert_array_equal(distinct(m, alen), distinct_dense(m, alen))
+
+
+def test_distinct_examples():
+    m = np.array([[1, 1, 0, 0], [1, 0, 0, 0], [1, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 0]], dtype=bool)
+    alen = np.array([2.0, 3.0, 1.0, 1.0])
+    # row 1 lies in row 0, row 2 copies row 0, the empty row lies in every row
+    assert distinct(m, alen).tolist() == [0, 3]
+    assert distinct(np.zeros((0, 4), dtype=bool), alen).size == 0
+    assert distinct(np.ones((3, 4), dtype=bool), alen).tolist() == [0]
