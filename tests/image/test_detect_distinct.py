@@ -1,4 +1,4 @@
-"""``distinct`` (the hypotheses kept before the final fits) against its dense reference."""
+"""``distinct`` (the hypotheses kept before the final fits) against its dense reference; growing's row sums."""
 
 import numpy as np
 from hypothesis import given, settings
@@ -34,3 +34,19 @@ def test_distinct_examples():
     assert distinct(m, alen).tolist() == [0, 3]
     assert distinct(np.zeros((0, 4), dtype=bool), alen).size == 0
     assert distinct(np.ones((3, 4), dtype=bool), alen).tolist() == [0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(st.integers(0, 20), max_size=30), st.booleans())
+def test_row_sums_bitwise(seed, counts, integer):
+    from geomfit.image.detect.hypotheses import row_sums
+
+    rng = np.random.default_rng(seed)
+    counts = np.array(counts, dtype=np.int64)
+    n = int(counts.sum())
+    values = rng.integers(0, 1000, size=n) if integer else rng.random(n) * 10.0 ** rng.integers(-3, 4, size=n)
+    got = row_sums(values, counts)
+    ends = np.cumsum(counts)
+    want = [values[e - c:e].sum() for c, e in zip(counts, ends)]
+    assert got.dtype == values.dtype
+    np.testing.assert_array_equal(got, np.array(want, dtype=values.dtype))

@@ -34,7 +34,7 @@ from .context import Scale
 from .fits import check_groups, fit_batch, fit_rms, loc_noise, merge_limit, padded
 from .params import budget_warning
 
-__all__ = ["single_arc_seeds", "pair_candidates", "seed_pairs", "convex_pairs", "convex_pairs_numpy", "joined_arcs", "adjacent_pairs", "grow",
+__all__ = ["single_arc_seeds", "pair_candidates", "seed_pairs", "convex_pairs", "convex_pairs_numpy", "joined_arcs", "row_sums", "adjacent_pairs", "grow",
            "agreement", "members"]
 
 
@@ -239,17 +239,10 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
             seq = np.where(last, ra[tid], abase[at] if abase.size else ra[tid])
             trials = joined_arcs(tid, seq, rb.size, S)
         owner = list(zip(bad[rb].tolist(), ra.tolist()))
-        tpool = []
-        bounds = np.searchsorted(rb, np.arange(bad.size + 1))
-        for j, b in enumerate(bad):  # (the pooled RMS: sums over each row's arcs as before)
-            cand = ra[bounds[j]:bounds[j + 1]]
-            if not cand.size:
-                continue
-            base = np.flatnonzero(member[idx[b]])
-            bss, bn = arc_ss[base].sum(), arc_n[base].sum()
-            tpool.extend(np.sqrt((bss + arc_ss[cand]) / (bn + arc_n[cand])).tolist())
-        if trials:
-            okt, ut, ct = check_groups(trials, np.array(tpool), ep, p, p.min_axis, p.max_axis)
+        if trials:  # the pooled RMS of each trial: the row's sums and the new arc's
+            bss, bn = row_sums(arc_ss[abase], nbase), row_sums(arc_n[abase], nbase)
+            tpool = np.sqrt((bss[rb] + arc_ss[ra]) / (bn[rb] + arc_n[ra]))
+            okt, ut, ct = check_groups(trials, tpool, ep, p, p.min_axis, p.max_axis)
             best: dict[int, tuple[float, int, int]] = {}
             for k, (b, a) in enumerate(owner):
                 if okt[k] and (b not in best or alen[a] > best[b][0]):
@@ -263,6 +256,18 @@ def grow(member: np.ndarray, u: np.ndarray, ucov: np.ndarray, S: Scale):
         else:
             active[idx[bad]] = False
     return member, u
+
+
+def row_sums(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Sums of consecutive runs of ``values``, ``counts`` (R,) of them, each equal to
+    ``values[run].sum()`` bitwise: one ``bincount`` (a sum in order) for the runs of fewer
+    than 8 values, where NumPy's pairwise sum is in order too, ``np.sum`` for the others."""
+    row = np.repeat(np.arange(counts.size), counts)
+    out = np.bincount(row, weights=values, minlength=counts.size).astype(values.dtype)
+    ends = np.cumsum(counts)
+    for r in np.flatnonzero(counts >= 8):
+        out[r] = values[ends[r] - counts[r]:ends[r]].sum()
+    return out
 
 
 def joined_arcs(row: np.ndarray, arc: np.ndarray, n_rows: int, S: Scale) -> list[np.ndarray]:
