@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from geomfit.image import _kernels
@@ -665,6 +665,7 @@ def _bridge_case(rng, a, b, gaps, noise, n_pts, shape, with_smooth):
 @given(st.integers(0, 2**32 - 1), st.floats(2.0, 80.0), st.floats(0.2, 1.0), st.integers(0, 4),
        st.sampled_from([0.0, 0.3, 2.0]), st.integers(0, 400), st.booleans(), st.booleans(),
        st.sampled_from([None, 0.4, 0.8, 1.0]), st.sampled_from([-1.0, 0.0, 2.0]))
+@example(16905195, 2.0, 1.0, 0, 2.0, 1, False, True, None, -1.0)  # an arc of no samples: medians of nothing
 def test_bridge_native_is_the_numpy_code(seed, a, ratio, gaps, noise, n_pts, use_shape, use_smooth, need,
                                           margin):
     from geomfit.image import DetectorParams

@@ -158,6 +158,11 @@ def bridge_args(ep: EdgePoints, p) -> dict:
             "sigma": float(getattr(ep, "sigma", 0.0) or 1.5), "p": p}
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median(x)``; NaN without a warning when ``x`` is empty (an arc of no samples)."""
+    return float(np.median(x)) if x.size else float("nan")
+
+
 def occluded_bins(center, semi, rot, tc: np.ndarray, pa: np.ndarray, pb: np.ndarray,
                   smooth: np.ndarray, sigma: float, p) -> np.ndarray:
     """Which bins (eccentric anomalies ``tc``) of an ellipse look covered by another
@@ -191,8 +196,8 @@ def occluded_bins(center, semi, rot, tc: np.ndarray, pa: np.ndarray, pb: np.ndar
     nx, ny = (ct * gx - st * gy) / nn, (st * gx + ct * gy) / nn  # d times the outward normal
     val = _ndi.bilinear_nearest(smooth, np.concatenate([py - ny, py + ny]), np.concatenate([px - nx, px + nx]))
     vin, vout = val[:px.size], val[px.size:]
-    own = float(np.median(vin[:na + nb]))
-    around = np.array([np.median(vout[:na]), np.median(vout[na:na + nb])])
+    own = _median(vin[:na + nb])
+    around = np.array([_median(vout[:na]), _median(vout[na:na + nb])])
     contrast = abs(own - float(np.mean(around)))
     if not contrast > 0:
         return np.zeros(tc.size, dtype=bool)
