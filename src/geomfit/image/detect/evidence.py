@@ -183,8 +183,6 @@ def occluded_bins(center, semi, rot, tc: np.ndarray, pa: np.ndarray, pb: np.ndar
     a, b = semi
     ct, st = rot
     na, nb = pa.shape[0], pb.shape[0]
-    if na == 0 or nb == 0:  # no surrounding on one side: an undefined contrast, nothing occluded
-        return np.zeros(tc.size, dtype=bool)
     bx = center[0] + a * np.cos(tc) * ct - b * np.sin(tc) * st
     by = center[1] + a * np.cos(tc) * st + b * np.sin(tc) * ct
     px = np.concatenate([pa[:, 0], pb[:, 0], bx])
