@@ -17,7 +17,7 @@ from .. import _native
 from ..errors import ShapeError, Status
 from . import _notes
 from .estimators import estimator_for
-from .options import SCORINGS, RobustOptions, from_keywords, resolve
+from .options import SCORINGS, RobustOptions, resolve_cached
 from .result import STOP_REASONS, RobustFit
 
 __all__ = ["RobustFit", "ransac", "SCORINGS", "STOP_REASONS"]
@@ -443,7 +443,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         data problems never raise (see :data:`STOP_REASONS` and :attr:`RobustFit.message`).
     """
     est = estimator_for(model)
-    o = resolve(est.options, from_keywords(options, kwargs), est.model)
+    o = resolve_cached(est, options, kwargs)
     t = float(o.threshold)
     gmodel = est.model
     d = gmodel.point_dim
@@ -683,9 +683,12 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
                 full = np.zeros((p, npts) + val.shape[2:], dtype=val.dtype)
             else:
                 full = np.full((p, npts) + val.shape[2:], np.nan)
-            rows = np.repeat(np.arange(p), m)
-            sel = slot.reshape(-1)
-            full[rows[sel], idx.reshape(-1)[sel]] = val.reshape((p * m,) + val.shape[2:])[sel]
+            if p == 1:  # (all slots are inliers)
+                full[0, idx[0]] = val[0]
+            else:
+                rows = np.repeat(np.arange(p), m)
+                sel = slot.reshape(-1)
+                full[rows[sel], idx.reshape(-1)[sel]] = val.reshape((p * m,) + val.shape[2:])[sel]
             extra[key] = full
         else:
             extra[key] = val
@@ -700,6 +703,8 @@ def _signed_sampson(model, x: np.ndarray, u: np.ndarray, okp: np.ndarray) -> np.
     from ..models import ConicModel
 
     with np.errstate(all="ignore"):  # (data at extreme scales: judged by the fit's status)
+        if type(model) is ConicModel and u.shape[0] == 1 and okp[0]:
+            return _conic_sampson_one(float(model.f0), x, u[0].tolist())
         uz = np.where(okp[:, None], u, 0.0)
         if type(model) is ConicModel:
             fin = np.isfinite(x).all(axis=-1)
@@ -719,6 +724,22 @@ def _signed_sampson(model, x: np.ndarray, u: np.ndarray, okp: np.ndarray) -> np.
             q = np.sum(gu * gu, axis=-1)
         res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
     return np.where(fin & okp[:, None], res, np.nan)
+
+
+def _conic_sampson_one(f0: float, x: np.ndarray, u: list) -> np.ndarray:
+    """:func:`_signed_sampson` of one conic ``u`` (6 floats, finite) and one problem
+    ``x`` (1, N, 2): the same operations on the points' rows with the coefficients as
+    scalars (bitwise the same distances, without the (P, 1) broadcasting)."""
+    a, b, c, d4, e, f = u
+    px, py = x[0, :, 0], x[0, :, 1]
+    g0 = a * px + b * py + f0 * d4
+    g1 = b * px + c * py + f0 * e
+    r = px * (g0 + f0 * d4) + py * (g1 + f0 * e) + (f0 * f0) * f
+    q = 4.0 * (g0 * g0 + g1 * g1)
+    res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
+    if not np.isfinite(res).all():  # (non-finite points, or q = 0: NaN where a point is not finite)
+        res = np.where(np.isfinite(px) & np.isfinite(py), res, np.nan)
+    return res[None]
 
 
 def _weighted_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.ndarray, weights=None):

@@ -328,3 +328,39 @@ def _validate(o: RobustOptions) -> None:
         v = getattr(o, name)
         if v is not None:
             get_method(v)  # unknown names raise InvalidParameterError
+
+
+#: (estimator type, model options, model type, caller's options, keywords but ``rng``,
+#: number of registered methods) -> the resolved options with the caller's ``rng`` unset;
+#: everything in the key is frozen or hashed by identity, and the method registry only
+#: grows, so an entry stays valid (bounded: cleared when full)
+_RESOLVED: dict = {}
+_RESOLVED_MAX = 256
+
+
+def resolve_cached(est, options: RobustOptions | None, kwargs: dict) -> RobustOptions:
+    """``resolve(est.options, from_keywords(options, kwargs), est.model)``, memoized per
+    hashable arguments (the keyword ``rng`` is applied after the lookup: it changes every
+    call).  Unhashable values (an array as a threshold) resolve without the cache."""
+    from ..methods import METHODS
+
+    rng = kwargs.get("rng")
+    try:
+        rest = tuple(sorted((k, type(v), v) for k, v in kwargs.items() if k != "rng"))
+        key = (type(est), est.options, type(est.model), options, rest, len(METHODS))
+        o = _RESOLVED.get(key)
+    except TypeError:
+        return resolve(est.options, from_keywords(options, kwargs), est.model)
+    if o is None:
+        kw = dict(kwargs)
+        kw.pop("rng", None)
+        o = resolve(est.options, from_keywords(options, kw), est.model)
+        if len(_RESOLVED) >= _RESOLVED_MAX:
+            _RESOLVED.clear()
+        _RESOLVED[key] = o
+    if rng is None:
+        return o
+    out = object.__new__(RobustOptions)  # (a copy of the frozen options with this rng)
+    out.__dict__.update(o.__dict__)
+    out.__dict__["rng"] = rng
+    return out
