@@ -452,36 +452,40 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         raise ShapeError(f"Expected data of shape (..., N, {d}), got {x.shape}")
     bshape = x.shape[:-2]
     npts = x.shape[-2]
-    p = int(np.prod(bshape, dtype=int))
+    p = math.prod(bshape)
     xf = x.reshape(p, npts, d)
     n = gmodel.n
     influence = math.isfinite(float(o.influence))
-    masks = np.zeros((p, npts), dtype=bool)
-    wts = np.zeros((p, npts)) if influence else None
-    model_u = np.full((p, n), np.nan)
-    start_u = np.full((p, n), np.nan)
-    n_trials = np.zeros(p, dtype=int)
-    n_cand = np.zeros(p, dtype=int)
-    lnfa = np.full(p, np.nan)
-    reasons = np.empty(p, dtype=object)
-    notes = np.full(p, None, dtype=object)
     backend = _native.check_backend(backend)
     nthr = _native.check_threads(n_threads)
     from . import _native_loop
 
     kind, why = _native_loop.native_plan(est, o, backend)
     use_native = _native_loop.check_backend(backend, kind, why)
-    # the finite points of each problem (P, N): all of them in the common case (one test)
-    fin_all = np.ones((p, npts), bool) if np.isfinite(xf).all() else np.isfinite(xf).all(axis=-1)
+    # the finite points of each problem (P, N), or True where all are (the common case:
+    # one test, no mask)
+    allfin = bool(np.isfinite(xf).all())
+    fin_all = True if allfin else np.isfinite(xf).all(axis=-1)
+    wts = None
     if use_native:
         masks, w_n, model_u, start_u, n_trials, n_cand, lnfa, reasons, notes = (
-            _native_loop.native_consensus(kind, est, xf, fin_all, o, nthr))
+            _native_loop.native_consensus(kind, est, xf, None if allfin else fin_all, o, nthr))
         if influence:
             wts = w_n
-        fin_count = fin_all.sum(axis=-1)
-        if np.any(fin_count < npts):
+        if not allfin:
+            fin_count = fin_all.sum(axis=-1)
             for i in np.flatnonzero(_among(reasons, ("too_few_points",)) & (fin_count < npts)):
                 notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+    else:
+        masks = np.zeros((p, npts), dtype=bool)
+        wts = np.zeros((p, npts)) if influence else None
+        model_u = np.full((p, n), np.nan)
+        start_u = np.full((p, n), np.nan)
+        n_trials = np.zeros(p, dtype=int)
+        n_cand = np.zeros(p, dtype=int)
+        lnfa = np.full(p, np.nan)
+        reasons = np.empty(p, dtype=object)
+        notes = np.full(p, None, dtype=object)
     gen = None if use_native else np.random.default_rng(o.rng)
     for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)

@@ -114,7 +114,7 @@ def _seed(rng) -> int:
 
 def native_consensus(kind: int, est, xf: np.ndarray, fin: np.ndarray, o: RobustOptions, n_threads: int):
     """The consensus of every problem of the flat batch ``xf`` (P, N, d) (``fin`` (P, N):
-    its finite points) on the native loop.
+    its finite points; None: all are) on the native loop.
 
     Returns the per-problem arrays of :func:`geomfit.robust.ransac`'s Python loop: masks
     (P, N), weights (P, N) or None, model_u (P, n), start_u (P, n), n_trials, n_cand,
@@ -122,24 +122,27 @@ def native_consensus(kind: int, est, xf: np.ndarray, fin: np.ndarray, o: RobustO
     """
     p, npts, d = xf.shape
     n = est.model.n
-    allfin = bool(fin.all())
-    counts = fin.sum(axis=-1)
-    offsets = np.zeros(p + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    allfin = fin is None
+    if allfin:
+        counts = np.full(p, npts, dtype=np.int64)
+        offsets = np.arange(0, (p + 1) * npts, npts, dtype=np.int64)
+    else:
+        counts = fin.sum(axis=-1)
+        offsets = np.zeros(p + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
     xs = np.ascontiguousarray(xf.reshape(-1, d) if allfin else xf[fin])
     pf, pi = _pack(kind, o)
     seed = _seed(o.rng)
     solver = int(est.sample_size) if kind == 0 else 5
     ints, dbl, mask, wts = _native.core().robust_consensus(
         kind, xs, offsets, pf, pi, seed, float(est.model.f0), solver, int(n_threads))
-    masks = np.zeros((p, npts), dtype=bool)
     influence = math.isfinite(float(o.influence))
-    weights = np.zeros((p, npts)) if influence else None
-    if allfin:
-        masks[:] = mask.reshape(p, npts)
-        if influence:
-            weights[:] = wts.reshape(p, npts)
+    if allfin:  # (the kernel's fresh outputs, as (P, N))
+        masks = mask.astype(bool, copy=False).reshape(p, npts)
+        weights = wts.astype(float, copy=False).reshape(p, npts) if influence else None
     else:
+        masks = np.zeros((p, npts), dtype=bool)
+        weights = np.zeros((p, npts)) if influence else None
         masks[fin] = mask
         if influence:
             weights[fin] = wts
@@ -154,7 +157,7 @@ def native_consensus(kind: int, est, xf: np.ndarray, fin: np.ndarray, o: RobustO
         if why == "too_few_points":
             notes[i] = _notes.too_few(int(counts[i]), s)
         elif why == "degenerate_data":
-            notes[i] = est.check_data(xf[i][fin[i]])
+            notes[i] = est.check_data(xf[i] if allfin else xf[i][fin[i]])
         elif why == "no_valid_model":
             notes[i] = _notes.no_valid_model(int(ints[i, 1]))
         elif why == "no_consensus":
