@@ -519,9 +519,13 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         with np.errstate(invalid="ignore"):
             new = (dist <= t) & fin_all & (found & fok)[:, None]
         changed = np.any(new != masks, axis=-1) & found & fok
-        return np.where(changed[:, None], new, masks), changed, np.where(
-            np.isfinite(f.u), f.u, u0
-        )
+        if not changed.any():
+            return masks, changed
+        return np.where(changed[:, None], new, masks), changed
+
+    def start_of(f):
+        """The start of a repeated fit: ``f``'s models, else the consensus start."""
+        return np.where(np.isfinite(f.u), f.u, u0)
 
     # the final fits: on the packed inliers (_compact_refit), or for the fundamental matrix
     # after the native loop on all points with weight 0 outside (the kernel's residuals are
@@ -537,7 +541,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     elif refit and final_rounds > 2:
         for _ in range(final_rounds - 2):
             f = refit_fn(est, xf, masks, lo_m, u0)
-            masks, changed, _ = update(f, masks)
+            masks, changed = update(f, masks)
             if not np.any(changed):
                 break
     # (b) the final method; inliers recomputed and the fit repeated once if they changed
@@ -545,20 +549,23 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         method = fin_m if refit else lo_m
         final = refit_fn(est, xf, masks, method, u0)
     if not influence and refit and final_rounds >= 2:
-        masks, changed, u02 = update(final, masks)
+        masks, changed = update(final, masks)
         if np.any(changed):
-            final = refit_fn(est, xf, masks, method, u02)
+            final = refit_fn(est, xf, masks, method, start_of(final))
     ok = np.asarray(final.ok)
     fst = np.asarray(final.status).reshape(p)
-    degenerate_fit = found & ~ok & (fst == int(Status.DEGENERATE))
-    reasons = np.where(degenerate_fit, "degenerate_data", np.where(found & ~ok, "refit_failed", reasons))
-    for i in np.flatnonzero(found & ~ok):
-        notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
-                    f"{Status(int(fst[i])).describe()} (see the final fit's message)")
-    status = np.array(final.status).copy()
-    status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
-    status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
-    final = _mark_failed(final, status)
+    refit_bad = found & ~ok
+    if refit_bad.any():
+        degenerate_fit = refit_bad & (fst == int(Status.DEGENERATE))
+        reasons = np.where(degenerate_fit, "degenerate_data", np.where(refit_bad, "refit_failed", reasons))
+        for i in np.flatnonzero(refit_bad):
+            notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
+                        f"{Status(int(fst[i])).describe()} (see the final fit's message)")
+    if not found.all():  # (the status of the problems the consensus failed)
+        status = np.array(final.status).copy()
+        status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
+        status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
+        final = _mark_failed(final, status)
 
     score = np.full(p, np.nan)
     ts = float(o.score_threshold) if o.score_threshold is not None else t * float(o.score_scale)

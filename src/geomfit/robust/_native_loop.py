@@ -125,7 +125,7 @@ def native_consensus(kind: int, est, xf: np.ndarray, fin: np.ndarray, o: RobustO
     allfin = fin is None
     if allfin:
         counts = np.full(p, npts, dtype=np.int64)
-        offsets = np.arange(0, (p + 1) * npts, npts, dtype=np.int64)
+        offsets = np.arange(p + 1, dtype=np.int64) * npts
     else:
         counts = fin.sum(axis=-1)
         offsets = np.zeros(p + 1, dtype=np.int64)
