@@ -330,8 +330,9 @@ def _validate(o: RobustOptions) -> None:
             get_method(v)  # unknown names raise InvalidParameterError
 
 
-#: (estimator type, model options, model type, caller's options, keywords but ``rng``,
-#: number of registered methods) -> the resolved options with the caller's ``rng`` unset;
+#: (estimator type, model options, model type and its ``n_constraints`` (what
+#: ``default_final_method`` reads), caller's options, keywords but ``rng``, number of
+#: registered methods) -> the resolved options with the caller's ``rng`` unset;
 #: everything in the key is frozen or hashed by identity, and the method registry only
 #: grows, so an entry stays valid (bounded: cleared when full)
 _RESOLVED: dict = {}
@@ -347,7 +348,8 @@ def resolve_cached(est, options: RobustOptions | None, kwargs: dict) -> RobustOp
     rng = kwargs.get("rng")
     try:
         rest = tuple(sorted((k, type(v), v) for k, v in kwargs.items() if k != "rng"))
-        key = (type(est), est.options, type(est.model), options, rest, len(METHODS))
+        key = (type(est), est.options, type(est.model), getattr(est.model, "n_constraints", 0),
+               options, rest, len(METHODS))
         o = _RESOLVED.get(key)
     except TypeError:
         return resolve(est.options, from_keywords(options, kwargs), est.model)
