@@ -17,7 +17,7 @@ from .. import _native
 from ..errors import ShapeError, Status
 from . import _notes
 from .estimators import estimator_for
-from .options import SCORINGS, RobustOptions, from_keywords, resolve
+from .options import SCORINGS, RobustOptions, resolve_cached
 from .result import STOP_REASONS, RobustFit
 
 __all__ = ["RobustFit", "ransac", "SCORINGS", "STOP_REASONS"]
@@ -443,7 +443,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         data problems never raise (see :data:`STOP_REASONS` and :attr:`RobustFit.message`).
     """
     est = estimator_for(model)
-    o = resolve(est.options, from_keywords(options, kwargs), est.model)
+    o = resolve_cached(est, options, kwargs)
     t = float(o.threshold)
     gmodel = est.model
     d = gmodel.point_dim
@@ -452,36 +452,40 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         raise ShapeError(f"Expected data of shape (..., N, {d}), got {x.shape}")
     bshape = x.shape[:-2]
     npts = x.shape[-2]
-    p = int(np.prod(bshape, dtype=int))
+    p = math.prod(bshape)
     xf = x.reshape(p, npts, d)
     n = gmodel.n
     influence = math.isfinite(float(o.influence))
-    masks = np.zeros((p, npts), dtype=bool)
-    wts = np.zeros((p, npts)) if influence else None
-    model_u = np.full((p, n), np.nan)
-    start_u = np.full((p, n), np.nan)
-    n_trials = np.zeros(p, dtype=int)
-    n_cand = np.zeros(p, dtype=int)
-    lnfa = np.full(p, np.nan)
-    reasons = np.empty(p, dtype=object)
-    notes = np.full(p, None, dtype=object)
     backend = _native.check_backend(backend)
     nthr = _native.check_threads(n_threads)
     from . import _native_loop
 
     kind, why = _native_loop.native_plan(est, o, backend)
     use_native = _native_loop.check_backend(backend, kind, why)
-    # the finite points of each problem (P, N): all of them in the common case (one test)
-    fin_all = np.ones((p, npts), bool) if np.isfinite(xf).all() else np.isfinite(xf).all(axis=-1)
+    # the finite points of each problem (P, N), or True where all are (the common case:
+    # one test, no mask)
+    allfin = bool(np.isfinite(xf).all())
+    fin_all = True if allfin else np.isfinite(xf).all(axis=-1)
+    wts = None
     if use_native:
         masks, w_n, model_u, start_u, n_trials, n_cand, lnfa, reasons, notes = (
-            _native_loop.native_consensus(kind, est, xf, fin_all, o, nthr))
+            _native_loop.native_consensus(kind, est, xf, None if allfin else fin_all, o, nthr))
         if influence:
             wts = w_n
-        fin_count = fin_all.sum(axis=-1)
-        if np.any(fin_count < npts):
+        if not allfin:
+            fin_count = fin_all.sum(axis=-1)
             for i in np.flatnonzero(_among(reasons, ("too_few_points",)) & (fin_count < npts)):
                 notes[i] += f" ({npts - fin_count[i]} of the {npts} are NaN or infinite)"
+    else:
+        masks = np.zeros((p, npts), dtype=bool)
+        wts = np.zeros((p, npts)) if influence else None
+        model_u = np.full((p, n), np.nan)
+        start_u = np.full((p, n), np.nan)
+        n_trials = np.zeros(p, dtype=int)
+        n_cand = np.zeros(p, dtype=int)
+        lnfa = np.full(p, np.nan)
+        reasons = np.empty(p, dtype=object)
+        notes = np.full(p, None, dtype=object)
     gen = None if use_native else np.random.default_rng(o.rng)
     for i in range(0 if use_native else p):
         fin = np.isfinite(xf[i]).all(axis=-1)
@@ -515,9 +519,13 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         with np.errstate(invalid="ignore"):
             new = (dist <= t) & fin_all & (found & fok)[:, None]
         changed = np.any(new != masks, axis=-1) & found & fok
-        return np.where(changed[:, None], new, masks), changed, np.where(
-            np.isfinite(f.u), f.u, u0
-        )
+        if not changed.any():
+            return masks, changed
+        return np.where(changed[:, None], new, masks), changed
+
+    def start_of(f):
+        """The start of a repeated fit: ``f``'s models, else the consensus start."""
+        return np.where(np.isfinite(f.u), f.u, u0)
 
     # the final fits: on the packed inliers (_compact_refit), or for the fundamental matrix
     # after the native loop on all points with weight 0 outside (the kernel's residuals are
@@ -533,7 +541,7 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     elif refit and final_rounds > 2:
         for _ in range(final_rounds - 2):
             f = refit_fn(est, xf, masks, lo_m, u0)
-            masks, changed, _ = update(f, masks)
+            masks, changed = update(f, masks)
             if not np.any(changed):
                 break
     # (b) the final method; inliers recomputed and the fit repeated once if they changed
@@ -541,20 +549,23 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         method = fin_m if refit else lo_m
         final = refit_fn(est, xf, masks, method, u0)
     if not influence and refit and final_rounds >= 2:
-        masks, changed, u02 = update(final, masks)
+        masks, changed = update(final, masks)
         if np.any(changed):
-            final = refit_fn(est, xf, masks, method, u02)
+            final = refit_fn(est, xf, masks, method, start_of(final))
     ok = np.asarray(final.ok)
     fst = np.asarray(final.status).reshape(p)
-    degenerate_fit = found & ~ok & (fst == int(Status.DEGENERATE))
-    reasons = np.where(degenerate_fit, "degenerate_data", np.where(found & ~ok, "refit_failed", reasons))
-    for i in np.flatnonzero(found & ~ok):
-        notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
-                    f"{Status(int(fst[i])).describe()} (see the final fit's message)")
-    status = np.array(final.status).copy()
-    status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
-    status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
-    final = _mark_failed(final, status)
+    refit_bad = found & ~ok
+    if refit_bad.any():
+        degenerate_fit = refit_bad & (fst == int(Status.DEGENERATE))
+        reasons = np.where(degenerate_fit, "degenerate_data", np.where(refit_bad, "refit_failed", reasons))
+        for i in np.flatnonzero(refit_bad):
+            notes[i] = (f"the final {method} fit on the {int(masks[i].sum())} inliers failed: "
+                        f"{Status(int(fst[i])).describe()} (see the final fit's message)")
+    if not found.all():  # (the status of the problems the consensus failed)
+        status = np.array(final.status).copy()
+        status[_among(reasons, ("no_valid_model", "no_consensus", "degenerate_data"))] = int(Status.DEGENERATE)
+        status[reasons == "too_few_points"] = int(Status.TOO_FEW_POINTS)
+        final = _mark_failed(final, status)
 
     score = np.full(p, np.nan)
     ts = float(o.score_threshold) if o.score_threshold is not None else t * float(o.score_scale)
@@ -683,9 +694,12 @@ def _compact_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.nd
                 full = np.zeros((p, npts) + val.shape[2:], dtype=val.dtype)
             else:
                 full = np.full((p, npts) + val.shape[2:], np.nan)
-            rows = np.repeat(np.arange(p), m)
-            sel = slot.reshape(-1)
-            full[rows[sel], idx.reshape(-1)[sel]] = val.reshape((p * m,) + val.shape[2:])[sel]
+            if p == 1:  # (all slots are inliers)
+                full[0, idx[0]] = val[0]
+            else:
+                rows = np.repeat(np.arange(p), m)
+                sel = slot.reshape(-1)
+                full[rows[sel], idx.reshape(-1)[sel]] = val.reshape((p * m,) + val.shape[2:])[sel]
             extra[key] = full
         else:
             extra[key] = val
@@ -700,6 +714,8 @@ def _signed_sampson(model, x: np.ndarray, u: np.ndarray, okp: np.ndarray) -> np.
     from ..models import ConicModel
 
     with np.errstate(all="ignore"):  # (data at extreme scales: judged by the fit's status)
+        if type(model) is ConicModel and u.shape[0] == 1 and okp[0]:
+            return _conic_sampson_one(float(model.f0), x, u[0].tolist())
         uz = np.where(okp[:, None], u, 0.0)
         if type(model) is ConicModel:
             fin = np.isfinite(x).all(axis=-1)
@@ -719,6 +735,22 @@ def _signed_sampson(model, x: np.ndarray, u: np.ndarray, okp: np.ndarray) -> np.
             q = np.sum(gu * gu, axis=-1)
         res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
     return np.where(fin & okp[:, None], res, np.nan)
+
+
+def _conic_sampson_one(f0: float, x: np.ndarray, u: list) -> np.ndarray:
+    """:func:`_signed_sampson` of one conic ``u`` (6 floats, finite) and one problem
+    ``x`` (1, N, 2): the same operations on the points' rows with the coefficients as
+    scalars (bitwise the same distances, without the (P, 1) broadcasting)."""
+    a, b, c, d4, e, f = u
+    px, py = x[0, :, 0], x[0, :, 1]
+    g0 = a * px + b * py + f0 * d4
+    g1 = b * px + c * py + f0 * e
+    r = px * (g0 + f0 * d4) + py * (g1 + f0 * e) + (f0 * f0) * f
+    q = 4.0 * (g0 * g0 + g1 * g1)
+    res = np.where(q > 0, r / np.sqrt(q), np.where(r == 0, 0.0, np.inf))
+    if not np.isfinite(res).all():  # (non-finite points, or q = 0: NaN where a point is not finite)
+        res = np.where(np.isfinite(px) & np.isfinite(py), res, np.nan)
+    return res[None]
 
 
 def _weighted_refit(est, x: np.ndarray, masks: np.ndarray, method: str, u0: np.ndarray, weights=None):
