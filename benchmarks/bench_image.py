@@ -275,13 +275,9 @@ def timings(repeat: int) -> None:
         print(f"{name:<26}{warm:>10.2f}{rtxt}{cold:>10.2f}  {note}")
 
 
-TEXTURE = """
-import resource, sys, time, warnings
-import numpy as np
-from geomfit.image._ndi import gaussian_filter
-n = {n}
-img = gaussian_filter(np.random.default_rng(0).standard_normal((n, n)), 3.0, (0, 0))
-img = 0.5 + 0.25 * (img - img.min()) / np.ptp(img) - 0.125
+# the end of the fresh-process scripts below: detect in `img`, print the count, wall and CPU
+# time, peak RSS (GB), the number of warnings, then the warnings
+DETECT_AND_REPORT = """
 from geomfit.image import detect_ellipses
 t, c = time.perf_counter(), time.process_time()
 with warnings.catch_warnings(record=True) as w:
@@ -292,6 +288,16 @@ print(len(found), time.perf_counter() - t, time.process_time() - c,
 for x in w:
     print(str(x.message))
 """
+
+
+TEXTURE = """
+import resource, sys, time, warnings
+import numpy as np
+from geomfit.image._ndi import gaussian_filter
+n = {n}
+img = gaussian_filter(np.random.default_rng(0).standard_normal((n, n)), 3.0, (0, 0))
+img = 0.5 + 0.25 * (img - img.min()) / np.ptp(img) - 0.125
+""" + DETECT_AND_REPORT
 
 
 def texture(n: int) -> None:
@@ -312,16 +318,7 @@ BIG = """
 import resource, sys, time, warnings
 import numpy as np
 img = np.load(sys.argv[1])
-from geomfit.image import detect_ellipses
-t, c = time.perf_counter(), time.process_time()
-with warnings.catch_warnings(record=True) as w:
-    warnings.simplefilter("always")
-    found = detect_ellipses(img)
-print(len(found), time.perf_counter() - t, time.process_time() - c,
-      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, len(w))
-for x in w:
-    print(str(x.message))
-"""
+""" + DETECT_AND_REPORT
 
 
 def big_scene(n: int, seed: int = 0) -> None:
