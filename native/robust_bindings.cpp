@@ -32,7 +32,7 @@ using CArr = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
 using IArr = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 // the float and integer options, in the order of src/geomfit/robust/_native_loop.py (_pack)
-constexpr std::size_t kPF = 10, kPI = 20;
+constexpr std::size_t kPF = 10, kPI = 21;
 constexpr int kRInts = 4;
 // method ids below these: fundamental_fit.hpp FM_COUNT, methods/registry.hpp M_COUNT
 constexpr int kFundMethods = 10, kConicMethods = 12;
@@ -54,7 +54,8 @@ void check_params(const double* f, const std::int64_t* i, int n_methods) {
                   i[2] >= 1 && i[1] <= i[2] && i[3] >= 1 && i[4] >= 1 && (i[5] >= 1 || i[5] == -1) &&
                   method_ok(i[7], false) && fits_int(i[8], 1) && fits_int(i[9], 0) && fits_int(i[10], 0) &&
                   method_ok(i[11], true) && fits_int(i[12], 0) && fits_int(i[13], 1) && i[14] >= 0 &&
-                  i[15] >= 1 && i[16] >= 1 && fits_int(i[18], 0) && method_ok(i[19], false);
+                  i[15] >= 1 && i[16] >= 1 && fits_int(i[18], 0) && method_ok(i[19], false) &&
+                  fits_int(i[20], 0);
   if (!ok) throw std::invalid_argument("invalid robust options");
 }
 

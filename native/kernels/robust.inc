@@ -22,6 +22,7 @@ inline robust::Params unpack_robust(const double* f, const std::int64_t* i, std:
   o.preempt_min_points = i[14]; o.preempt_points = i[15]; o.preempt_keep = i[16];
   o.significance = i[17] != 0;
   o.influence_min_dof = static_cast<int>(i[18]); o.core_method = static_cast<int>(i[19]);
+  o.influence_rounds = static_cast<int>(i[20]);
   o.seed = seed;
   return o;
 }

@@ -305,6 +305,12 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
        of every fit the inliers allow).
     4. The weighted points are fitted once more by ``o.core_method`` to ``o.core_tol``:
        the start of the final refit, which then converges at once.
+    5. ``o.influence_rounds`` times: the set re-judged under that weighted fit (the points
+       within ``t`` whose deletion residual ``|d_a| / (1 - h_a)``, leverages under the
+       weighted fit, is within ``t`` too), the weights of 3. recomputed on it, the weighted
+       fit of 4. repeated.  Why: 1.-3. judge the set under the core's fit; judged again
+       under the weighted fit, the high-leverage clutter in the epipolar band that the core
+       let in drops out (two-planes scene, N = 1000, 50% clutter: docs/robust.md).
 
     Returns ``(mask, weights, start)``: (N,) with ``weights > 0`` exactly on ``mask``,
     and the start (n,) of the final refit (None: the consensus model).
@@ -335,6 +341,27 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
     u_f = est.refit_u(prep, w, method, u0 if u_c is None else u_c, tol=tol, max_iter=50)
     if u_f is not None:
         u_c = u_f
+    for _ in range(int(o.influence_rounds)):  # (5.)
+        if u_f is None:
+            break
+        r = est.residuals(u_c[None], prep)[0]
+        m2 = r <= t
+        if int(m2.sum()) < int(o.influence_min_dof) * dof:
+            break
+        h = leverages(model, x, u_c, m2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m2 = m2 & (r <= t * np.maximum(1.0 - h, 1e-12))
+        if int(m2.sum()) < int(o.influence_min_dof) * dof:
+            break
+        mask = m2
+        h = leverages(model, x, u_c, mask)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.minimum(1.0, c * dof / (mask.sum() * h))
+        w = np.where(mask & np.isfinite(w), w, 0.0)
+        w = np.where(mask & ~(w > 0), 1.0, w)
+        u_f = est.refit_u(prep, w, method, u_c, tol=tol, max_iter=50)
+        if u_f is not None:
+            u_c = u_f
     return mask, w, u_c
 
 

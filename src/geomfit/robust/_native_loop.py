@@ -29,7 +29,7 @@ _SCORING_IDS = {"msac": 0, "ransac": 1, "lmeds": 2}
 _REASONS = ("converged", "max_trials", "too_few_points", "degenerate_data", "no_valid_model",
             "no_consensus")
 #: lengths of the option arrays and of the per-problem integer record
-_COLUMNS = (10, 20, 4)
+_COLUMNS = (10, 21, 4)
 
 
 def _kind(est):
@@ -94,7 +94,7 @@ def _pack(kind: int, o: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
         min(int(o.small_lo_max), 2**31 - 1) if small else 0, min(int(o.small_lo_max_iter), 2**31 - 1),
         min(int(o.preempt_min_points), big), min(int(o.preempt_points), big),
         min(int(o.preempt_keep), big), int(bool(o.significance)),
-        min(int(o.influence_min_dof), 2**31 - 1), core,
+        min(int(o.influence_min_dof), 2**31 - 1), core, min(int(o.influence_rounds), 2**31 - 1),
     ], dtype=np.int64)
     return pf, pi
 

@@ -484,7 +484,7 @@ class FundamentalEstimator(MinimalSolverEstimator):
 
     options = RobustOptions(
         lo_method="fns", lo_max_iter=2, small_lo_method="direct", small_lo_max=140,
-        core_method="direct", influence=3.0, leverage=True, sample_efficiency=0.5,
+        core_method="direct", influence=3.0, influence_rounds=1, leverage=True, sample_efficiency=0.5,
         min_trials=MIN_TRIALS_F, score_scale=1.5,
     )
 

@@ -108,6 +108,10 @@ class RobustOptions:
         average leverage (fundamental matrix 3; ``math.inf``: off).
     influence_min_dof : int (multiples of ``dof``)
         The bound acts only on consensus sets of at least this many times ``dof`` points.
+    influence_rounds : int (refits)
+        Rounds of the bounded-influence step after its weighted fit: the inliers re-chosen
+        by deletion residuals under that fit, the weights recomputed, the fit repeated
+        (fundamental matrix 1; generic 0).
     core_method : str
         Registered method of the influence bound's core fit (fundamental matrix
         ``direct``; default ``lo_method``).
@@ -150,6 +154,7 @@ class RobustOptions:
     leverage: bool | None = None
     influence: float | None = None
     influence_min_dof: int | None = None
+    influence_rounds: int | None = None
     core_method: str | None = None
     core_tol: float | None = None
     rng: Any = None
@@ -199,7 +204,7 @@ GENERIC = RobustOptions(
     lo_support=0.5, small_lo_max=0, small_lo_max_iter=50, preempt_min_points=300,
     preempt_points=100, preempt_keep=8, significance=True, significance_band=5.0,
     refit=True, final_rounds=2, leverage=False, influence=math.inf, influence_min_dof=20,
-    core_tol=1e-6,
+    influence_rounds=0, core_tol=1e-6,
 )
 
 _NAMES = frozenset(f.name for f in fields(RobustOptions))
@@ -304,7 +309,7 @@ def _validate(o: RobustOptions) -> None:
                       ("lo_iterations", 0), ("lo_max_iter", 1), ("lo_steps", 0),
                       ("small_lo_max", 0), ("small_lo_max_iter", 1), ("preempt_min_points", 0),
                       ("preempt_points", 1), ("preempt_keep", 1), ("final_rounds", 0),
-                      ("influence_min_dof", 0)):
+                      ("influence_min_dof", 0), ("influence_rounds", 0)):
         _integer(o, name, low)
     if int(o.min_trials) > int(o.max_trials):  # type: ignore[arg-type]
         raise InvalidParameterError(

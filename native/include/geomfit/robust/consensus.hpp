@@ -44,7 +44,7 @@ struct Params {
   bool significance = true;
   double band = 5.0;
   double influence = std::numeric_limits<double>::infinity();
-  int influence_min_dof = 20, core_method = 0;
+  int influence_min_dof = 20, core_method = 0, influence_rounds = 0;
   double core_tol = 1e-6;
   std::uint64_t seed = 0;
 };
@@ -445,10 +445,46 @@ template <class M> class Consensus {
       res.weights[a] = w > 0 ? w : 1.0;
     }
     Vec<n> u_f;
-    if (m_.refit(res.weights.data(), o_.core_method, has_c ? &u_c : &u0, o_.core_tol, 50, ws_, u_f,
-                 tmp_d2_.data())) {
+    bool fresh = m_.refit(res.weights.data(), o_.core_method, has_c ? &u_c : &u0, o_.core_tol, 50, ws_,
+                          u_f, tmp_d2_.data());
+    if (fresh) {
       u_c = u_f;
       has_c = true;
+    }
+    // influence_rounds (robust/_core.py _bounded_influence, step 5): the inliers re-judged
+    // under the weighted fit u_c (tmp_d2_: its squared residuals) by deletion residuals,
+    // the weights recomputed on that set, the weighted fit repeated
+    for (int k = 0; k < o_.influence_rounds && fresh; ++k) {
+      std::vector<unsigned char> m2(N);
+      int c2 = 0;
+      for (std::size_t a = 0; a < N; ++a) {
+        m2[a] = tmp_d2_[a] <= t2_;
+        c2 += m2[a];
+      }
+      if (c2 < o_.influence_min_dof * dof) break;
+      leverages(u_c, m2, h_);
+      c2 = 0;
+      for (std::size_t a = 0; a < N; ++a) {
+        if (!m2[a]) continue;
+        const double g = std::max(1.0 - h_[a], 1e-12);  // (NaN h: NaN g, not kept)
+        m2[a] = tmp_d2_[a] <= t2_ * g * g;
+        c2 += m2[a];
+      }
+      if (c2 < o_.influence_min_dof * dof) break;
+      leverages(u_c, m2, h_);
+      mask = m2;
+      ms = c2;
+      for (std::size_t a = 0; a < N; ++a) {
+        double w = 0.0;
+        if (mask[a]) {
+          w = std::min(1.0, c * dof / (ms * h_[a]));
+          if (!std::isfinite(w)) w = 0.0;
+          if (!(w > 0)) w = 1.0;
+        }
+        res.weights[a] = w;
+      }
+      fresh = m_.refit(res.weights.data(), o_.core_method, &u_c, o_.core_tol, 50, ws_, u_f, tmp_d2_.data());
+      if (fresh) u_c = u_f;
     }
     if (has_c) { res.start = u_c; res.has_start = true; }
   }
