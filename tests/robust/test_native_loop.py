@@ -219,3 +219,26 @@ def test_native_is_the_default(monkeypatch):
     assert geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=1.5, rng=0).ok
     pts, _ = _arc()
     assert geomfit.ransac_conic(pts, threshold=1.0, rng=0).ok
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_influence_rounds(backend):
+    """The bounded-influence step's extra round (F default 1): the weights stay positive
+    exactly on the inliers, every inlier lies within the threshold of the final fit, the
+    round changes the set only by points the weighted fit judges (a few), and a negative
+    count is refused."""
+    _, d, truth = _two_planes(n_grid=(20, 25), eps=0.5, seed=7)
+    r = {k: geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=3.0, rng=3, backend=backend,
+                                       influence_rounds=k) for k in (0, 1)}
+    for k in (0, 1):
+        assert r[k].ok
+        w = r[k].weights
+        assert np.array_equal(w > 0, r[k].inliers)
+        assert r[k].inliers.sum() >= 140
+    assert np.sum(r[0].inliers != r[1].inliers) <= 0.05 * truth.sum()
+    res = np.abs(r[1].fit.residuals)
+    assert np.all(res[r[1].inliers] <= 3.0 * 1.05)
+    default = geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=3.0, rng=3, backend=backend)
+    np.testing.assert_array_equal(default.inliers, r[1].inliers)
+    with pytest.raises(InvalidParameterError, match="influence_rounds"):
+        geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=3.0, backend=backend, influence_rounds=-1)
