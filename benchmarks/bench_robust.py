@@ -143,6 +143,17 @@ def _timed(fn, repeats: int, *args, **kwargs):
 # --- synthetic -------------------------------------------------------------------------------------
 
 
+def _truth_and_kcr(model, sc, n: int, eps: float):
+    """The indices of the points of the two-planes scene ``sc`` (n points) that a fraction
+    ``eps`` of clutter replaces (the same fixed choice for every estimator and trial), the
+    true inliers' mask, and the KCR bound (RMS, sigma 1) of F on them."""
+    n_out = int(round(eps * n))
+    out = np.sort(np.random.default_rng(12345).choice(n, n_out, replace=False))
+    truth = np.ones(n, bool)
+    truth[out] = False
+    return out, truth, float(geomfit.kcr_rms(model, sc.data[truth], sc.u, 1.0))
+
+
 def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool = False,
               repeats: int = 3) -> list[str]:
     from geomfit.synth.scenes import two_planes_scene
@@ -164,16 +175,12 @@ def synthetic(sizes, outliers, trials: int, threshold: float, numpy_loop: bool =
     for n in sizes:
         sc = two_planes_scene(GRIDS[n])
         for eps in outliers:
-            n_out = int(round(eps * n))
-            out = np.sort(np.random.default_rng(12345).choice(n, n_out, replace=False))
-            truth = np.ones(n, bool)
-            truth[out] = False
-            kcr = float(geomfit.kcr_rms(model, sc.data[truth], sc.u, 1.0))
+            out, truth, kcr = _truth_and_kcr(model, sc, n, eps)
             datas = []
             for k in range(trials):
                 rng = np.random.default_rng(1000 + k)
                 d = sc.data + rng.standard_normal(sc.data.shape)
-                d[out] = rng.uniform(0, 600, (n_out, 4))
+                d[out] = rng.uniform(0, 600, (out.size, 4))
                 datas.append(d)
             names = list(ours) + list(others)
             us = {m: [] for m in names}
@@ -233,17 +240,13 @@ def oracle(sizes, outliers, trials: int, threshold: float) -> list[str]:
     for n in sizes:
         sc = two_planes_scene(GRIDS[n])
         for eps in outliers:
-            n_out = int(round(eps * n))
-            out = np.sort(np.random.default_rng(12345).choice(n, n_out, replace=False))
-            truth = np.ones(n, bool)
-            truth[out] = False
-            kcr = float(geomfit.kcr_rms(model, sc.data[truth], sc.u, 1.0))
+            out, truth, kcr = _truth_and_kcr(model, sc, n, eps)
             us = [[], [], [], []]
             clutter = []
             for k in range(trials):
                 rng = np.random.default_rng(1000 + k)
                 d = sc.data + rng.standard_normal(sc.data.shape)
-                d[out] = rng.uniform(0, 600, (n_out, 4))
+                d[out] = rng.uniform(0, 600, (out.size, 4))
                 band = np.abs(sampson_distances(sc.u[None], prepare_sampson(model, d))[0]) <= threshold
                 clutter.append(int(np.sum(band & ~truth)))
                 x1, x2 = np.ascontiguousarray(d[:, :2]), np.ascontiguousarray(d[:, 2:])

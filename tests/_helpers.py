@@ -43,6 +43,19 @@ def two_planes_matches(seed: int = 4, n_out: int = 0, box=None) -> np.ndarray:
     return d
 
 
+def rotation_matches(seed: int, low: float = 0.0, high: float = 600.0, n: int = 300):
+    """Correspondences (x1, x2) of a camera that only rotated (10 degrees about y): x' ~ K R
+    K^-1 x, n points uniform in [low, high)^2, noise 0.5 px (F is undetermined)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(low, high, (n, 2))
+    k = np.array([[800, 0, 300], [0, 800, 300], [0, 0, 1.0]])
+    th = np.radians(10)
+    rot = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+    xh = np.c_[x, np.ones(len(x))] @ (k @ rot @ np.linalg.inv(k)).T
+    x2 = xh[:, :2] / xh[:, 2:]
+    return x + 0.5 * rng.standard_normal(x.shape), x2 + 0.5 * rng.standard_normal(x.shape)
+
+
 def unit_det(f: np.ndarray) -> np.ndarray:
     """``|det F|`` of F scaled to unit Frobenius norm (last two axes): 0 for rank 2."""
     f = f / np.linalg.norm(f, axis=(-1, -2), keepdims=True)

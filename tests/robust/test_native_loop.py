@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import geomfit
+from _helpers import rotation_matches
 from geomfit import InvalidParameterError, Status
 from geomfit.robust import FundamentalEstimator, ransac
 
@@ -125,20 +126,9 @@ def test_same_result_for_any_thread_count_and_repeat():
     assert np.array_equal(c[0].u, c[1].u) and np.array_equal(c[0].inliers, c[1].inliers)
 
 
-def _rotation():
-    rng = np.random.default_rng(4)
-    x = rng.uniform(50, 550, (300, 2))
-    k = np.array([[800, 0, 300], [0, 800, 300], [0, 0, 1.0]])
-    th = np.radians(10)
-    rot = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
-    xh = np.c_[x, np.ones(len(x))] @ (k @ rot @ np.linalg.inv(k)).T
-    x2 = xh[:, :2] / xh[:, 2:]
-    return x + 0.5 * rng.standard_normal(x.shape), x2 + 0.5 * rng.standard_normal(x.shape)
-
-
 def _bad_inputs():
     rng = np.random.default_rng(10)
-    x1, x2 = _rotation()
+    x1, x2 = rotation_matches(4, 50, 550)
     same = rng.uniform(0, 600, (300, 2))
     clutter = rng.uniform(0, 600, (300, 4))
     nan = x1.copy()

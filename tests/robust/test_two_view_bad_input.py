@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import geomfit
+from _helpers import rotation_matches
 from geomfit import DegenerateInputError, Status
 from geomfit.fit import ELLIPSE_METHODS
 
@@ -235,14 +236,7 @@ def _epipolar(x1, x2):
 @pytest.fixture(scope="module")
 def rotation():
     """A camera that only rotated (10 degrees about y): x' ~ K R K^-1 x, noise 0.5 px."""
-    rng = np.random.default_rng(7)
-    x = rng.uniform(0, 600, (300, 2))
-    k = np.array([[800, 0, 300], [0, 800, 300], [0, 0, 1.0]])
-    th = np.radians(10)
-    rot = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
-    xh = np.c_[x, np.ones(len(x))] @ (k @ rot @ np.linalg.inv(k)).T
-    x2 = xh[:, :2] / xh[:, 2:]
-    return x + 0.5 * rng.standard_normal(x.shape), x2 + 0.5 * rng.standard_normal(x.shape)
+    return rotation_matches(7)
 
 
 def test_identical_images():

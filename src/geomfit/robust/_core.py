@@ -279,6 +279,16 @@ def _user_map(est, kmat: np.ndarray):
     return f
 
 
+
+def _influence_weights(mask: np.ndarray, h: np.ndarray, c: float, dof: int) -> np.ndarray:
+    """Schweppe weights of the bounded-influence step: min(1, c dof / (n h_a)) on the set
+    ``mask`` of n points (h its leverages), 1 where that is not positive and finite, 0 off
+    the set."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.minimum(1.0, c * dof / (mask.sum() * h))
+    w = np.where(mask & np.isfinite(w), w, 0.0)
+    return np.where(mask & ~(w > 0), 1.0, w)
+
 def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
     """Final inliers, weights and start of the final refit with the influence of every
     point bounded (step 6 of :func:`ransac`; normalized coordinates).
@@ -334,10 +344,7 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
             if not np.array_equal(new, mask):
                 mask = new
                 h = leverages(model, x, u_c, mask)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.minimum(1.0, c * dof / (mask.sum() * h))
-    w = np.where(mask & np.isfinite(w), w, 0.0)
-    w = np.where(mask & ~(w > 0), 1.0, w)
+    w = _influence_weights(mask, h, c, dof)
     u_f = est.refit_u(prep, w, method, u0 if u_c is None else u_c, tol=tol, max_iter=50)
     if u_f is not None:
         u_c = u_f
@@ -355,10 +362,7 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
             break
         mask = m2
         h = leverages(model, x, u_c, mask)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            w = np.minimum(1.0, c * dof / (mask.sum() * h))
-        w = np.where(mask & np.isfinite(w), w, 0.0)
-        w = np.where(mask & ~(w > 0), 1.0, w)
+        w = _influence_weights(mask, h, c, dof)
         u_f = est.refit_u(prep, w, method, u_c, tol=tol, max_iter=50)
         if u_f is not None:
             u_c = u_f
