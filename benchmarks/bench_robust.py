@@ -25,6 +25,7 @@ Run:  python benchmarks/bench_robust.py [--trials 10] [--sizes 300 1000] [--outl
    Thresholds t = 1 and 2 px (Sampson) for geomfit, PoseLib and USAC, sqrt(2) t for FM_RANSAC.
    ``--seeds k``: geomfit's error per pair is the median over the seeds 0 .. k-1 (one seed
    decides a pair's result more than the estimator does on some pairs: ``plant`` at 1 px).
+   ``--oracle`` adds, per threshold, what the matches admit (:func:`real_oracle`).
 3. Conic: ``ransac_conic`` on 200 points (80 on an ellipse of semi-axes 200 x 100 px,
    sigma 0.5 px, 120 uniform clutter points: 60%), threshold 1.5 px; the time per call of
    the native and the Python loop (median over the data sets) and the recall / precision.
@@ -367,6 +368,59 @@ def real(root: Path, threshold: float = 1.0, numpy_loop: bool = False, seeds: in
     return lines
 
 
+def _sampson_cv(fcv: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Sampson distances (pixels) of matches under an OpenCV-convention ``F``."""
+    h1 = np.c_[x1, np.ones(len(x1))]
+    h2 = np.c_[x2, np.ones(len(x2))]
+    l2, l1 = h1 @ fcv.T, h2 @ fcv
+    e = np.sum(h2 * l2, axis=1)
+    return np.abs(e) / np.sqrt(l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2)
+
+
+def real_oracle(root: Path, threshold: float) -> list[str]:
+    """What the tentative matches of each kusvod2 pair admit at ``threshold``: EFNS on
+    the clicked validation points themselves (a floor no estimator from the matches
+    reaches), and the oracle inlier set: the matches within ``threshold`` (Sampson) of
+    that F, EFNS refitted and the set re-chosen to a fixed point (5 rounds): the best a
+    hard-threshold consensus followed by the optimal fit can do.  Beside them geomfit
+    (seed 0), USAC_MAGSAC, and the share of geomfit's inliers on one homography
+    (``RobustFit.plane_inliers``)."""
+    lines = [
+        f"## kusvod2 oracle, threshold {threshold:g} px: validation error (px) of F fitted to "
+        "the validation points, to the oracle inliers, by geomfit and by USAC_MAGSAC",
+        "",
+        "| pair | validation-point fit | oracle inliers (n) | geomfit (n) | USAC_MAGSAC | on one plane |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    if not root.is_dir():
+        return lines + [f"(data absent: {root})"]
+    magsac = peers(threshold).get("opencv USAC_MAGSAC")
+    rows = []
+    for name in KUSVOD_CONSISTENT:
+        pair = kusvod_pair(root, name)
+        if pair is None:
+            continue
+        x1, x2, v1, v2 = pair
+        fv = np.asarray(geomfit.fit_fundamental(v1, v2, method="efns").F)
+        f = fv
+        m = _sampson_cv(fv, x1, x2) <= threshold
+        for _ in range(5):
+            f = np.asarray(geomfit.fit_fundamental(x1[m], x2[m], method="efns").F)
+            m = _sampson_cv(f, x1, x2) <= threshold
+        r = geomfit.ransac_fundamental(x1, x2, threshold=threshold, rng=0)
+        ours = sym_epipolar_rms(r.fit.F if bool(r.ok) else None, v1, v2)
+        mag = sym_epipolar_rms(magsac(x1, x2), v1, v2) if magsac is not None else float("nan")
+        plane = float(r.plane_inliers.sum() / max(int(r.n_inliers), 1))
+        row = (sym_epipolar_rms(fv, v1, v2), sym_epipolar_rms(f, v1, v2), ours, mag)
+        rows.append(row)
+        lines.append(f"| {name} | {row[0]:.3f} | {row[1]:.3f} ({int(m.sum())}) | {ours:.3f} "
+                     f"({int(r.n_inliers)}) | {mag:.3f} | {100 * plane:.0f}% |")
+    med = np.nanmedian(np.array(rows), axis=0)
+    lines.append(f"| **median** | **{med[0]:.3f}** | **{med[1]:.3f}** | **{med[2]:.3f}** | "
+                 f"**{med[3]:.3f}** | |")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=10)
@@ -381,7 +435,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--no-conic", action="store_true")
-    ap.add_argument("--oracle", action="store_true", help="add the oracle table (D / KCR of EFNS on chosen sets)")
+    ap.add_argument("--oracle", action="store_true",
+                    help="add the oracle tables (D / KCR of EFNS on chosen sets; kusvod2: oracle inliers)")
     args = ap.parse_args(argv)
     out = []
     if not args.no_synthetic:
@@ -394,6 +449,8 @@ def main(argv=None) -> int:
     if not args.no_real:
         for t in args.real_threshold:
             out += real(args.data, t, args.numpy_loop, args.seeds) + [""]
+            if args.oracle:
+                out += real_oracle(args.data, t) + [""]
     print("\n".join(out))
     return 0
 

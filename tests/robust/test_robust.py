@@ -507,7 +507,7 @@ def test_kusvod2_validation_points(kusvod_dir, bench_robust):
 
 #: every member RobustModel declares (the loop may use these and nothing else)
 PROTOCOL = {"model", "sample_size", "max_solutions", "options", "normalize", "check_data",
-            "degenerate", "solve", "prepare", "residuals", "refit_u", "refit"}
+            "degenerate", "solve", "prepare", "residuals", "refit_u", "refit", "describe"}
 
 
 def test_protocol_is_all_the_loop_needs():
@@ -553,6 +553,9 @@ def test_protocol_is_all_the_loop_needs():
 
         def refit(self, x, weights, method, u0=None):
             return self._inner.refit(x, weights, method, u0)
+
+        def describe(self, x, threshold):
+            return self._inner.describe(x, threshold)
 
     rng = np.random.default_rng(13)
     pts = conic_data(rng, n_out=50)

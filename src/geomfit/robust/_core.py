@@ -607,7 +607,10 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
 
     final = _reshape_fit(final, bshape)
     reason_out = reasons.reshape(bshape) if bshape else str(reasons[0])
-    extra = {"notes": notes.reshape(bshape) if bshape else notes[0], "options": o}
+    extra = {"notes": notes.reshape(bshape) if bshape else notes[0], "options": o,
+             # what est.describe needs, run lazily (RobustFit.plane_inliers / message);
+             # the points copied only when they are the caller's array
+             "describe": (est.describe, xf if x is not data else xf.copy(), t, ok & found)}
     if wts is not None:
         extra["weights"] = wts.reshape(bshape + (npts,))
     return RobustFit(

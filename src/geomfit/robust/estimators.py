@@ -101,6 +101,13 @@ class RobustModel(Protocol):
         -> FitResult."""
         ...
 
+    def describe(self, x: np.ndarray, threshold: float) -> tuple[str | None, np.ndarray | None]:
+        """What :attr:`RobustFit.message` should note about a final consensus set ``x``
+        (M, d) at ``threshold``: a sentence (None: nothing) and an (M,) bool mask of the
+        inliers it concerns (None: none), e.g. the matches on a dominant plane.  Called
+        lazily, when the message or :attr:`RobustFit.plane_inliers` is read."""
+        ...
+
 
 @dataclass(frozen=True)
 class SampsonData:
@@ -297,6 +304,10 @@ class MinimalSolverEstimator:
     def residuals(self, u: np.ndarray, prepared: Any) -> np.ndarray:
         """:func:`sampson_distances` of all points to all candidates ``u`` (C, n)."""
         return sampson_distances(u, prepared)
+
+    def describe(self, x: np.ndarray, threshold: float) -> tuple[str | None, np.ndarray | None]:
+        """Nothing to note (the generic model)."""
+        return None, None
 
     def constrain(self, u: np.ndarray) -> np.ndarray:
         """An unconstrained estimate (normalized coordinates of a refit) brought onto the
@@ -572,10 +583,33 @@ class FundamentalEstimator(MinimalSolverEstimator):
         with np.errstate(all="ignore"):
             return fit_correspondences(x, method, model=self.model, weights=weights, errors="nan", **kw)
 
+    def describe(self, x: np.ndarray, threshold: float) -> tuple[str | None, np.ndarray | None]:
+        """A dominant plane (:func:`geomfit.robust.planes.dominant_plane`): when at least
+        :data:`DOMINANT_PLANE_FRACTION` of the inliers ``x`` (M, 4) fit one homography,
+        the sentence says how many and on how many matches off the plane F rests; the
+        mask is the plane's matches (also when they are fewer)."""
+        from .planes import dominant_plane
+
+        m = dominant_plane(x, threshold)
+        k, n = int(m.sum()), int(m.size)
+        if n == 0 or k < DOMINANT_PLANE_FRACTION * n:
+            return None, m
+        off = n - k
+        tail = (" (fewer than 2 x 7: F is barely determined by them)" if off < 14
+                else "")
+        return (f"dominant plane: {k} of the {n} inliers ({100.0 * k / n:.0f}%) fit one homography, "
+                f"F rests on the {off} matches off it{tail}"), m
+
     def solve(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.solver == "7pt":
             return solvers.fundamental_seven_point(self.model, samples)
         return solvers.fundamental_eight_point(self.model, samples)
+
+
+#: share of the inliers on one homography from which :attr:`RobustFit.message` notes a
+#: dominant plane (kusvod2 at 1 px: ``box`` 83%, ``graff`` 74%, ``corr`` 66%, ``booksh``
+#: 51%, ``valbonne`` 47%, the other 11 pairs 16-47%)
+DOMINANT_PLANE_FRACTION = 0.5
 
 
 @dataclass(frozen=True)

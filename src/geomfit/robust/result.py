@@ -119,6 +119,47 @@ class RobustFit:
 
         return robust_summary(self)
 
+    def _described(self, limit: int | None = None) -> list:
+        """Per problem (flat), ``(note, mask)`` from the estimator's ``describe`` hook on
+        its final inliers (None, None where the fit failed); computed on first use for
+        the first ``limit`` problems (all: None) and kept."""
+        spec = self._extra.get("describe")
+        if spec is None:
+            return []
+        describe, xf, t, usable = spec
+        done = self._extra.setdefault("described", [])
+        masks = self.inliers.reshape(-1, self.inliers.shape[-1])
+        stop = len(usable) if limit is None else min(limit, len(usable))
+        for i in range(len(done), stop):
+            if not usable[i]:
+                done.append((None, None))
+                continue
+            sel = np.flatnonzero(masks[i])
+            note, m = describe(xf[i][sel], float(t))
+            full = None
+            if m is not None:
+                full = np.zeros(masks.shape[-1], dtype=bool)
+                full[sel[np.asarray(m, dtype=bool)]] = True
+            done.append((note, full))
+        return done[:stop]
+
+    @property
+    def plane_inliers(self) -> np.ndarray:
+        """(B, N) bool: the final inliers on one homography (fundamental matrix:
+        :func:`geomfit.robust.planes.dominant_plane`; all False for other models and
+        failed fits).  Computed when first read (~1 ms a problem).  When they are at
+        least half of the inliers :attr:`message` notes a dominant plane: F then rests
+        on the matches off it (Chum, Werner & Matas 2005)."""
+        out = np.zeros(self.inliers.shape, dtype=bool)
+        flat = out.reshape(-1, out.shape[-1])
+        for i, (_, m) in enumerate(self._described()):
+            if m is not None:
+                flat[i] = m
+        return out
+
+    #: problems of a batch whose dominant-plane test :attr:`message` runs at most
+    MESSAGE_DESCRIBE_LIMIT = 256
+
     @property
     def message(self) -> str:
         """What happened, in words.  When every problem converged with a usable final fit
@@ -130,6 +171,13 @@ class RobustFit:
         reasons = np.atleast_1d(np.asarray(self.stop_reason, dtype=object))
         notes = self._extra.get("notes")
         notes = np.atleast_1d(np.asarray(notes, dtype=object)) if notes is not None else None
+        described = self._described(self.MESSAGE_DESCRIBE_LIMIT)
+        if any(d[0] for d in described):
+            notes = (np.full(reasons.size, None, dtype=object) if notes is None
+                     else notes.reshape(-1).copy())
+            for i, (d, _) in enumerate(described):
+                if d:
+                    notes[i] = d if notes[i] is None else f"{notes[i]}; {d}"
         fine = np.isin(reasons, ("converged", "max_trials")) & np.atleast_1d(self.ok)
         if fine.all() and (notes is None or all(v is None for v in notes.flat)):
             return self.fit.message
