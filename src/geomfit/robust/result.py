@@ -150,8 +150,9 @@ class RobustFit:
         failed fits).  Computed when first read (~1 ms a problem).  When they are at
         least half of the inliers :attr:`message` notes a dominant plane: F then rests
         on the matches off it (Chum, Werner & Matas 2005)."""
-        out = np.zeros(self.inliers.shape, dtype=bool)
-        flat = out.reshape(-1, out.shape[-1])
+        shape = np.shape(self.inliers)
+        out = np.zeros(shape, dtype=bool)
+        flat = out.reshape(-1, shape[-1])
         for i, (_, m) in enumerate(self._described()):
             if m is not None:
                 flat[i] = m
