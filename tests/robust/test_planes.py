@@ -123,3 +123,23 @@ def test_conic_fits_have_no_plane_note():
     pts = np.c_[300 + 100 * np.cos(t), 200 + 50 * np.sin(t)]
     r = geomfit.ransac_conic(pts + np.random.default_rng(8).normal(scale=0.3, size=pts.shape), rng=0)
     assert r.ok and not r.plane_inliers.any()
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_coord = st.one_of(st.floats(-1e6, 1e6), st.sampled_from([0.0, 1.0, np.nan, np.inf, 1e300]))
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(0, 40), data=st.data(), t=st.floats(1e-3, 1e3))
+def test_dominant_plane_never_raises(n, data, t):
+    """Any points (repeated, collinear, huge, NaN): a bool mask of the right length, no
+    exception and no warning escalated to an error."""
+    vals = data.draw(st.lists(_coord, min_size=4 * n, max_size=4 * n))
+    x = np.array(vals, dtype=float).reshape(n, 4)
+    fin = np.isfinite(x).all(axis=1)
+    m = dominant_plane(x[fin], t)
+    assert m.shape == (int(fin.sum()),) and m.dtype == bool
+    if m.any():
+        assert m.sum() >= 4

@@ -67,7 +67,8 @@ def homography_dlt(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     _, v = np.linalg.eigh(np.swapaxes(rows, -1, -2) @ rows)
     hn = v[..., :, 0].reshape(rows.shape[:-2] + (3, 3))
     h = np.linalg.solve(t2, hn @ t1)
-    return h / np.linalg.norm(h, axis=(-2, -1), keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return h / np.linalg.norm(h, axis=(-2, -1), keepdims=True)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -137,11 +138,16 @@ def dominant_plane(x: np.ndarray, threshold: float, seed: int = 0) -> np.ndarray
     of the matches; the best homography is refitted by the DLT on its support among all
     matches, whose support is returned.
     """
+    with np.errstate(all="ignore"):  # (huge or repeated points: no warning escapes)
+        return _dominant_plane(x, float(threshold), seed)
+
+
+def _dominant_plane(x: np.ndarray, threshold: float, seed: int) -> np.ndarray:
     n = x.shape[0]
     out = np.zeros(n, dtype=bool)
     if n < 8:
         return out
-    th = float(threshold) * PLANE_THRESHOLD_RATIO
+    th = threshold * PLANE_THRESHOLD_RATIO
     rng = np.random.default_rng(seed)
     sub = np.sort(rng.choice(n, PLANE_SUBSET, replace=False)) if n > PLANE_SUBSET else np.arange(n)
     # 4 distinct matches per sample: the first 4 of a random permutation key
@@ -150,19 +156,29 @@ def dominant_plane(x: np.ndarray, threshold: float, seed: int = 0) -> np.ndarray
     # the samples solved on normalized points (one similarity per image), then mapped
     # back: H = T2^-1 H_n T1
     t1, t2 = _hartley(x1), _hartley(x2)
-    with np.errstate(all="ignore"):
-        hn = homography_four_point(_apply(t1, x1)[idx], _apply(t2, x2)[idx])
-        ok = np.isfinite(hn).all(axis=(-2, -1))
-        if not ok.any():
-            return out
-        h = np.linalg.solve(t2, hn[ok] @ t1)
-        support = np.sum(homography_distances(h, x1[sub], x2[sub]) <= th, axis=1)
-        best = h[int(np.argmax(support))][None]
-        mask = homography_distances(best, x1, x2)[0] <= th
-        if mask.sum() >= 4:
+    if not (np.isfinite(t1).all() and np.isfinite(t2).all() and t1[0, 0] > 0 and t2[0, 0] > 0):
+        return out  # (coordinates beyond the float range once squared)
+    hn = homography_four_point(_apply(t1, x1)[idx], _apply(t2, x2)[idx])
+    ok = np.isfinite(hn).all(axis=(-2, -1))
+    if not ok.any():
+        return out
+    h = _unnormalize(t2) @ hn[ok] @ t1
+    support = np.sum(homography_distances(h, x1[sub], x2[sub]) <= th, axis=1)
+    best = h[int(np.argmax(support))][None]
+    mask = homography_distances(best, x1, x2)[0] <= th
+    if mask.sum() >= 4:
+        try:
             hr = homography_dlt(x1[mask], x2[mask])
-            if np.isfinite(hr).all():
-                mr = homography_distances(hr[None], x1, x2)[0] <= th
-                if mr.sum() >= mask.sum():
-                    mask = mr
+        except np.linalg.LinAlgError:  # (eigh of a non-finite moment matrix)
+            hr = np.full((3, 3), np.nan)
+        if np.isfinite(hr).all():
+            mr = homography_distances(hr[None], x1, x2)[0] <= th
+            if mr.sum() >= mask.sum():
+                mask = mr
     return mask if mask.sum() >= 4 else out
+
+
+def _unnormalize(t: np.ndarray) -> np.ndarray:
+    """The inverse of the similarity ``t`` of :func:`_hartley` (in closed form)."""
+    s = t[0, 0]
+    return np.array([[1.0 / s, 0.0, -t[0, 2] / s], [0.0, 1.0 / s, -t[1, 2] / s], [0.0, 0.0, 1.0]])
