@@ -21,7 +21,8 @@ if(NOT MSVC AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   set(GEOMFIT_HAVE_AVX2 ON)
 endif()
 nanobind_add_module(_core NB_STATIC native/bindings.cpp native/robust_bindings.cpp
-                    native/image_bindings.cpp native/feature_bindings.cpp ${GEOMFIT_KERNELS})
+                    native/image_bindings.cpp native/front_bindings.cpp native/feature_bindings.cpp
+                    ${GEOMFIT_KERNELS})
 target_include_directories(_core PRIVATE native/include native)
 if(GEOMFIT_HAVE_AVX2)
   target_compile_definitions(_core PRIVATE GEOMFIT_HAVE_AVX2=1)

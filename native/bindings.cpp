@@ -237,4 +237,5 @@ NB_MODULE(_core, m) {
         "choose the kernel build: 'base', or 'avx2' / '' for the best the processor has "
         "(returns the one chosen); not thread-safe against running fits");
   void bind_image(nb::module_&); bind_image(m);  // the detector's kernels: native/image_bindings.cpp
+  void bind_front(nb::module_&); bind_front(m);  // the detector's front end: native/front_bindings.cpp
 }

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import _kernels, _ndi
+from . import _front_kernels, _kernels, _ndi
 
 __all__ = ["EdgePoints", "noise_level", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
@@ -149,28 +149,16 @@ def edge_points(
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w), gstd, sigma)
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty
-    # (the filters of gradient() and of the smoothed image, the smoothing along the rows
-    # shared: the same arrays as three gaussian_filter calls)
-    rows = _ndi.gaussian_filter1d(g, sigma, 0, 0)
-    gx = _ndi.gaussian_filter1d(rows, sigma, 1, 1)
-    smooth = _ndi.gaussian_filter1d(rows, sigma, 0, 1)
-    del rows  # (the image-sized arrays go as soon as they are used: peak memory)
-    gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
+    # (gradient, non-maximum suppression, hysteresis and the sub-pixel positions: one
+    # native call where there is one)
+    smooth, kept = _front_kernels.edge_front(g, sigma, low, high, border)
     empty = replace(empty, smooth=smooth)
-    mag = np.hypot(gx, gy)
-    kept = _kernels.nms_hysteresis(mag, gx, gy, low, high, border)
-    del mag, gx, gy
     if kept is None:
         return empty
-    r, c, m0, nx, ny, mp, mm = kept
-    den = mm - 2.0 * m0 + mp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        delta = np.where(den < 0, 0.5 * (mm - mp) / den, 0.0)
-    delta = np.clip(delta, -0.5, 0.5)
-    xy = np.stack([c + delta * nx, r + delta * ny], -1)
+    r, c, m0, nx, ny, mp, mm, x, y = kept
     return EdgePoints(
-        xy=xy, normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1), shape=(h, w),
-        grad_noise=float(gstd), sigma=float(sigma), smooth=smooth,
+        xy=np.stack([x, y], -1), normal=np.stack([nx, ny], -1), strength=m0, rc=np.stack([r, c], -1),
+        shape=(h, w), grad_noise=float(gstd), sigma=float(sigma), smooth=smooth,
         blur=edge_blur(m0, mp, mm, sigma, k=blur_k, min_points=blur_min_points),
     )
 

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _kernels, _ndi
+from .. import _front_kernels, _kernels, _ndi
 from .conics import valid_ellipse
 from .fits import fit_batch, fit_rms, line_rms, loc_noise, padded, rms
 
@@ -135,6 +135,12 @@ def split_arcs(
         big = reversal_nsig * sphi > max_reversal
         rev[big] = np.maximum(max_reversal, reversal_nsig * phi_factor * sphi[big])
     smooth = ~np.isnan(rev) & (phi_smooth > 0)
+    fast = _front_kernels.arc_pieces(ep, chains, min_radius, max_reversal, window, min_points, rev, smooth,
+                                     phi_smooth)  # (one native call; None: the NumPy code below)
+    if fast is not None:
+        chain, start, stop, turning, length_ = fast
+        return Arcs(index=[chains[c][a:b] for c, a, b in zip(chain.tolist(), start.tolist(), stop.tolist())],
+                    turning=turning, length=length_)
     out, turn, length = [], [], []
     profiles = _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth, phi_smooth)
     cut = _kernels.split_arcs([pr for pr in profiles if not pr[3]], min_radius, max_reversal, window,
@@ -248,6 +254,9 @@ def _turning(ep: EdgePoints, ch: np.ndarray) -> float:
 def _turnings(ep: EdgePoints, chains: list[np.ndarray]) -> list[float]:
     """:func:`_turning` of every chain (padded batches of similar lengths, each row as the
     1-D computation)."""
+    fast = _front_kernels.chain_turnings(ep.normal, chains)
+    if fast is not None:
+        return fast
     sizes = np.array([c.size for c in chains], dtype=np.int64)
     out = [0.0] * len(chains)
     order = np.argsort(sizes, kind="stable")

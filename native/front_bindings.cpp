@@ -1,0 +1,126 @@
+// geomfit._core's kernels of the detector's front end (native/include/geomfit/image/front.hpp):
+// arrays in, arrays out.  The Python side (src/geomfit/image/_front_kernels.py) keeps the
+// NumPy reference of each; this layer checks shapes and values, releases the GIL and
+// copies the results into NumPy arrays.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "geomfit/image/front.hpp"
+
+namespace nb = nanobind;
+
+namespace {
+
+using D2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using I1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using U1 = nb::ndarray<const std::uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
+  T* data = new T[v.empty() ? 1 : v.size()];
+  std::copy(v.begin(), v.end(), data);
+  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
+  return nb::ndarray<nb::numpy, T>(data, {v.size()}, owner);
+}
+
+void check_taps(const D1& k, int sym, const char* what) {
+  const std::size_t n = k.shape(0);
+  if (n % 2 != 1) throw std::invalid_argument(std::string(what) + ": odd-length taps only");
+  const double* t = k.data();
+  for (std::size_t i = 0; i < n / 2; ++i)
+    if (t[i] != sym * t[n - 1 - i]) throw std::invalid_argument(std::string(what) + ": taps not (anti)symmetric");
+}
+
+// edge_front: gray (H, W), the Gaussian taps k0 and its derivative's k1 (same length),
+// thresholds, border >= 1 -> (smooth (H, W), r, c, m0, nx, ny, mp, mm, x, y)
+nb::tuple edge_front(D2 g, D1 k0, D1 k1, double low, double high, std::int64_t border) {
+  const std::size_t h = g.shape(0), w = g.shape(1);
+  if (k0.shape(0) != k1.shape(0)) throw std::invalid_argument("k0 and k1 must have the same length");
+  check_taps(k0, 1, "k0");
+  check_taps(k1, -1, "k1");
+  if (border < 1) throw std::invalid_argument("border must be >= 1");
+  if (h * w > (std::size_t{1} << 36)) throw std::invalid_argument("image too large");
+  const std::int64_t s = static_cast<std::int64_t>(k0.shape(0) / 2);
+  geomfit::image::EdgeFront f;
+  {
+    nb::gil_scoped_release release;
+    f = geomfit::image::edge_front(g.data(), static_cast<std::int64_t>(h), static_cast<std::int64_t>(w), k0.data(),
+                                   k1.data(), s, low, high, border);
+  }
+  double* sm = new double[h * w > 0 ? h * w : 1];
+  std::copy(f.smooth.begin(), f.smooth.end(), sm);
+  nb::capsule owner(sm, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+  nb::ndarray<nb::numpy, double> smooth(sm, {h, w}, owner);
+  const auto& e = f.px;
+  return nb::make_tuple(smooth, to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
+                        to_numpy(e.mp), to_numpy(e.mm), to_numpy(f.x), to_numpy(f.y));
+}
+
+void check_chains(const I1& idx, const I1& off, std::size_t m) {
+  const std::size_t nc1 = off.shape(0);
+  if (nc1 < 1) throw std::invalid_argument("offsets must have C + 1 entries");
+  const std::int64_t* o = off.data();
+  if (o[0] != 0 || o[nc1 - 1] != static_cast<std::int64_t>(idx.shape(0))) throw std::invalid_argument("bad offsets");
+  for (std::size_t c = 0; c + 1 < nc1; ++c)
+    if (o[c + 1] < o[c]) throw std::invalid_argument("bad offsets");
+  for (std::size_t i = 0; i < idx.shape(0); ++i)
+    if (idx.data()[i] < 0 || static_cast<std::size_t>(idx.data()[i]) >= m)
+      throw std::invalid_argument("chain index out of range");
+}
+
+// arc_pieces: the chains (flat indices, offsets C + 1), the points' normal angles (M,) and
+// positions (M, 2), per chain the reversal limit (nan: max_reversal) and whether its
+// angles are smoothed (by the symmetric taps ks) -> (chain, start, stop, turning, length)
+// of the arcs, or None where a value is not finite
+nb::object arc_pieces(I1 idx, I1 off, D1 ang, D2 xy, D1 rev, U1 smooth, D1 ks, double inv_radius,
+                      double max_reversal, std::int64_t window, std::int64_t min_points) {
+  const std::size_t m = ang.shape(0), nc = off.shape(0) - (off.shape(0) > 0 ? 1 : 0);
+  if (xy.shape(0) != m || xy.shape(1) != 2) throw std::invalid_argument("xy must be (M, 2) as ang is (M,)");
+  check_chains(idx, off, m);
+  if (rev.shape(0) != nc || smooth.shape(0) != nc) throw std::invalid_argument("rev and smooth must be (C,)");
+  check_taps(ks, 1, "ks");
+  if (window < 1) throw std::invalid_argument("window must be >= 1");
+  geomfit::image::ArcPieces out;
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::arc_pieces(idx.data(), off.data(), static_cast<std::int64_t>(nc), ang.data(), xy.data(),
+                                    rev.data(), smooth.data(), ks.data(), static_cast<std::int64_t>(ks.shape(0) / 2),
+                                    inv_radius, max_reversal, window, min_points, out);
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(to_numpy(out.chain), to_numpy(out.start), to_numpy(out.stop), to_numpy(out.turning),
+                        to_numpy(out.length));
+}
+
+// chain_turnings: the chains (flat indices, offsets C + 1), the points' normal angles (M,)
+// -> (C,) total turning of each
+nb::ndarray<nb::numpy, double> chain_turnings(I1 idx, I1 off, D1 ang) {
+  check_chains(idx, off, ang.shape(0));
+  const std::size_t nc = off.shape(0) - 1;
+  std::vector<double> out(nc);
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::chain_turnings(idx.data(), off.data(), static_cast<std::int64_t>(nc), ang.data(), out.data());
+  }
+  return to_numpy(out);
+}
+
+}  // namespace
+
+void bind_front(nb::module_& m) {
+  m.def("edge_front", &edge_front, nb::arg("gray"), nb::arg("k0"), nb::arg("k1"), nb::arg("low"), nb::arg("high"),
+        nb::arg("border"), "the edge stage in one call (geomfit.image._front_kernels.edge_front)");
+  m.def("arc_pieces", &arc_pieces, nb::arg("idx"), nb::arg("offsets"), nb::arg("ang"), nb::arg("xy"), nb::arg("rev"),
+        nb::arg("smooth"), nb::arg("ks"), nb::arg("inv_radius"), nb::arg("max_reversal"), nb::arg("window"),
+        nb::arg("min_points"), "chains cut into arcs in one call (geomfit.image._front_kernels.arc_pieces)");
+  m.def("chain_turnings", &chain_turnings, nb::arg("idx"), nb::arg("offsets"), nb::arg("ang"),
+        "total turning of the normal along each chain (geomfit.image._front_kernels.chain_turnings)");
+}

@@ -1,0 +1,194 @@
+// The front end of the ellipse detector in single calls: the edge stage (Gaussian
+// derivative gradient, magnitude, non-maximum suppression, hysteresis, sub-pixel
+// positions: geomfit.image.edges.edge_points) and the arc stage's per-chain work (the
+// unwrapped normal angle, arclength, the split into smooth convex arcs, turnings:
+// geomfit.image.detect.arcs).  The NumPy references are in geomfit.image._front_kernels.
+//
+// Every value is computed by the same operations in the same order as the NumPy code
+// (no FMA: this file is compiled without -mfma), so the outputs are bitwise equal.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "geomfit/image/arcs.hpp"
+#include "geomfit/image/edges.hpp"
+#include "geomfit/image/filters.hpp"
+
+namespace geomfit::image {
+
+// The edge stage.  g: (h, w) row-major; k0 / k1: the (already reversed) Gaussian and
+// Gaussian-derivative taps, 2 s + 1 each (k0 symmetric, k1 antisymmetric).
+//   rows = k0 along axis 0 of g; gx = k1 along axis 1 of rows; smooth = k0 along axis 1
+//   of rows; gy = k0 along axis 1 of (k1 along axis 0 of g); mag = hypot(gx, gy);
+//   the pixels of nms_hysteresis; their sub-pixel offset along the normal
+//   delta = clip(0.5 (mm - mp) / den, -0.5, 0.5) where den = mm - 2 m0 + mp < 0, else 0.
+struct EdgeFront {
+  std::vector<double> smooth;  // (h, w)
+  EdgePixels px;
+  std::vector<double> x, y;  // sub-pixel positions
+};
+
+inline EdgeFront edge_front(const double* g, std::int64_t h, std::int64_t w, const double* k0,
+                            const double* k1, std::int64_t s, double low, double high, std::int64_t border) {
+  EdgeFront out;
+  const std::size_t n = static_cast<std::size_t>(h * w);
+  out.smooth.assign(n, 0.0);
+  std::vector<double> a(n), gx(n), gy(n);
+  correlate1d_nearest(g, h, w, k0, s, 1, 0, a.data());                   // rows
+  correlate1d_nearest(a.data(), h, w, k1, s, -1, 1, gx.data());          // gx
+  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, out.smooth.data());   // smooth
+  correlate1d_nearest(g, h, w, k1, s, -1, 0, a.data());                  // d/dy of g
+  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, gy.data());           // gy
+  for (std::size_t i = 0; i < n; ++i) a[i] = std::hypot(gx[i], gy[i]);  // mag
+  out.px = nms_hysteresis(a.data(), gx.data(), gy.data(), h, w, low, high, border);
+  const std::size_t m = out.px.r.size();
+  out.x.resize(m);
+  out.y.resize(m);
+  for (std::size_t i = 0; i < m; ++i) {
+    const double m0 = out.px.m0[i], mp = out.px.mp[i], mm = out.px.mm[i];
+    const double den = mm - 2.0 * m0 + mp;
+    double delta = den < 0 ? 0.5 * (mm - mp) / den : 0.0;
+    if (std::isnan(delta)) {
+      // (np.clip keeps NaN)
+    } else if (delta < -0.5) {
+      delta = -0.5;
+    } else if (delta > 0.5) {
+      delta = 0.5;
+    }
+    out.x[i] = static_cast<double>(out.px.c[i]) + delta * out.px.nx[i];
+    out.y[i] = static_cast<double>(out.px.r[i]) + delta * out.px.ny[i];
+  }
+  return out;
+}
+
+// NumPy's float remainder (np.mod: the sign of the divisor)
+inline double py_mod(double a, double b) {
+  double mod = std::fmod(a, b);
+  if (mod != 0.0) {
+    if ((b < 0) != (mod < 0)) mod += b;
+  } else {
+    mod = std::copysign(0.0, b);
+  }
+  return mod;
+}
+
+// np.unwrap(ang[idx[0..n)]) into phi (period 2 pi)
+inline void unwrap_gather(const double* ang, const std::int64_t* idx, std::int64_t n, double* phi) {
+  constexpr double kPi = 3.141592653589793;  // (numpy.pi)
+  constexpr double kPeriod = 2 * kPi;
+  if (n <= 0) return;
+  phi[0] = ang[idx[0]];
+  double cum = 0.0;
+  for (std::int64_t i = 1; i < n; ++i) {
+    const double p = ang[idx[i]];
+    const double dd = p - ang[idx[i - 1]];
+    double ddmod = py_mod(dd - -kPi, kPeriod) + -kPi;
+    if (ddmod == -kPi && dd > 0) ddmod = kPi;
+    double corr = ddmod - dd;
+    if (std::fabs(dd) < kPi) corr = 0.0;
+    cum = i == 1 ? corr : cum + corr;
+    phi[i] = p + cum;
+  }
+}
+
+// The arcs of the chains: chain c is idx[off[c] .. off[c + 1]) (>= min_points points).
+// Per chain: phi the unwrapped angle ang of its points (smoothed along the chain by the
+// symmetric taps ks, 2 ss + 1 of them, border replicated, where smooth[c]), s the
+// arclength of its points xy (sqrt(dx^2 + dy^2) summed in order); a chain with no corner,
+// no reversal beyond rev[c] and no more than a full turn is one arc, another is cut by
+// split_one.  Each arc: its chain, [start, stop), turning |phi[stop-1] - phi[start]| and
+// length s[stop-1] - s[start].  Returns false (nothing emitted) where a value of phi or s
+// is not finite (the caller runs the NumPy code).
+struct ArcPieces {
+  std::vector<std::int64_t> chain, start, stop;
+  std::vector<double> turning, length;
+};
+
+inline bool arc_pieces(const std::int64_t* idx, const std::int64_t* off, std::int64_t nc, const double* ang,
+                       const double* xy, const double* rev, const std::uint8_t* smooth, const double* ks,
+                       std::int64_t ss, double inv_radius, double max_reversal, std::int64_t window,
+                       std::int64_t min_points, ArcPieces& out) {
+  std::vector<double> phi, raw, s, q;
+  constexpr double kPi = 3.141592653589793;
+  const double full_turn = 2 * kPi + 0.3;
+  for (std::int64_t c = 0; c < nc; ++c) {
+    const std::int64_t* ix = idx + off[c];
+    const std::int64_t n = off[c + 1] - off[c];
+    const std::size_t un = static_cast<std::size_t>(n);
+    phi.resize(un);
+    s.resize(un);
+    unwrap_gather(ang, ix, n, phi.data());
+    if (smooth[c]) {
+      raw.assign(phi.begin(), phi.end());
+      correlate1d_nearest(raw.data(), 1, n, ks, ss, 1, 1, phi.data());
+    }
+    if (n > 0) s[0] = 0.0;
+    for (std::int64_t i = 1; i < n; ++i) {
+      const double dx = xy[2 * ix[i]] - xy[2 * ix[i - 1]];
+      const double dy = xy[2 * ix[i] + 1] - xy[2 * ix[i - 1] + 1];
+      const double d = std::sqrt(dx * dx + dy * dy);
+      s[static_cast<std::size_t>(i)] = i == 1 ? d : s[static_cast<std::size_t>(i - 1)] + d;
+    }
+    for (std::int64_t i = 0; i < n; ++i)
+      if (!std::isfinite(phi[static_cast<std::size_t>(i)]) || !std::isfinite(s[static_cast<std::size_t>(i)]))
+        return false;
+    const double r_lim = std::isnan(rev[c]) ? max_reversal : rev[c];
+    // whole: no corner, no reversal beyond r_lim, no more than a full turn
+    bool simple = true;
+    const std::int64_t k = window;
+    for (std::int64_t i = 0; simple && i + 2 * k < n; ++i) {
+      const double dphi = std::fabs(phi[static_cast<std::size_t>(i + 2 * k)] - phi[static_cast<std::size_t>(i)]);
+      const double ds0 = s[static_cast<std::size_t>(i + 2 * k)] - s[static_cast<std::size_t>(i)];
+      const double ds = ds0 > 1e-9 ? ds0 : 1e-9;  // (np.maximum)
+      if (dphi / ds > inv_radius) simple = false;
+    }
+    if (simple && n > 0) {
+      const double sgn = phi[un - 1] >= phi[0] ? 1.0 : -1.0;
+      q.resize(un);
+      double qmin = 0.0, run = 0.0;
+      for (std::int64_t i = 0; i < n; ++i) {
+        const double qi = sgn * (phi[static_cast<std::size_t>(i)] - phi[0]);
+        q[static_cast<std::size_t>(i)] = qi;
+        qmin = i == 0 ? qi : (qi < qmin ? qi : qmin);
+        run = i == 0 ? qi : (qi > run ? qi : run);
+        if (run - qi > r_lim) simple = false;
+      }
+      for (std::int64_t i = 0; simple && i < n; ++i)
+        if (q[static_cast<std::size_t>(i)] - qmin > full_turn) simple = false;
+    }
+    auto emit = [&](std::int64_t a, std::int64_t b) {
+      out.chain.push_back(c);
+      out.start.push_back(a);
+      out.stop.push_back(b);
+      out.turning.push_back(std::fabs(phi[static_cast<std::size_t>(b - 1)] - phi[static_cast<std::size_t>(a)]));
+      out.length.push_back(s[static_cast<std::size_t>(b - 1)] - s[static_cast<std::size_t>(a)]);
+    };
+    if (simple) {
+      if (n > 0) emit(0, n);
+      continue;
+    }
+    for (const auto& [a, b] : split_one(phi.data(), s.data(), n, inv_radius, r_lim, window, min_points)) emit(a, b);
+  }
+  return true;
+}
+
+// |np.unwrap(ang[chain])[-1] - ang[chain[0]]| of each chain idx[off[c] .. off[c + 1])
+// (0 for an empty one)
+inline void chain_turnings(const std::int64_t* idx, const std::int64_t* off, std::int64_t nc, const double* ang,
+                           double* out) {
+  std::vector<double> phi;
+  for (std::int64_t c = 0; c < nc; ++c) {
+    const std::int64_t n = off[c + 1] - off[c];
+    if (n <= 0) {
+      out[c] = 0.0;
+      continue;
+    }
+    phi.resize(static_cast<std::size_t>(n));
+    unwrap_gather(ang, idx + off[c], n, phi.data());
+    out[c] = std::fabs(phi[static_cast<std::size_t>(n - 1)] - phi[0]);
+  }
+}
+
+}  // namespace geomfit::image

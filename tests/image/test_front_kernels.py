@@ -1,0 +1,163 @@
+"""The front end's single-call kernels (geomfit.image._front_kernels) against their NumPy
+references: the same arrays, bitwise, on synthetic scenes (clean and noise-limited), a
+photograph and random input; bad input gives a clear error, never a crash."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from geomfit.image import _front_kernels, _kernels
+from geomfit.image.detect.arcs import _turnings, split_arcs
+from geomfit.image.detect.chains import edge_chains
+from geomfit.image.edges import EdgePoints, edge_points
+from geomfit.image.synthetic import random_scene
+
+pytestmark = pytest.mark.skipif(_kernels.native() is None or not hasattr(_kernels.native(), "edge_front"),
+                                reason="no native front-end kernels in this build")
+
+
+def _both(fn, *args, **kw):
+    was = _kernels.set_native(False)
+    try:
+        ref = fn(*args, **kw)
+    finally:
+        _kernels.set_native(was)
+    return ref, fn(*args, **kw)
+
+
+def _same_arcs(a, b):
+    assert len(a.index) == len(b.index)
+    assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(a.index, b.index))
+    assert a.turning.dtype == b.turning.dtype and np.array_equal(a.turning, b.turning, equal_nan=True)
+    assert np.array_equal(a.length, b.length)
+
+
+def _scenes():
+    rng = np.random.default_rng(3)
+    out = [random_scene(s).image for s in (0, 4, 9)]
+    out.append(np.clip(out[0] + rng.normal(0.0, 0.1, out[0].shape), 0, 1))  # noise-limited
+    out.append(np.kron(rng.random((20, 30)), np.ones((8, 8))))  # corners
+    return out
+
+
+@pytest.mark.parametrize("k", range(5))
+@pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5])
+def test_edge_front_is_the_numpy_code(k, sigma):
+    g = _scenes()[k]
+    for low, high, border in ((0.008, 0.02, 2), (1e-6, 1e-6, 1), (1e9, 1e9, 3)):
+        (s0, ref), (s1, fast) = _both(_front_kernels.edge_front, g, sigma, low, high, border)
+        assert np.array_equal(s0, s1)
+        if ref is None:
+            assert fast is None
+            continue
+        assert len(ref) == len(fast) == 9
+        assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ref, fast))
+
+
+@pytest.mark.parametrize("k", range(5))
+def test_arcs_and_turnings_are_the_numpy_code(k):
+    ep = edge_points(_scenes()[k], 1.5, 0.008, 0.02, noise="auto")
+    if k == 3:
+        assert ep.grad_noise > 0  # (the smoothed angles)
+    chains = edge_chains(ep, np.deg2rad(35.0), 2)
+    for min_points, window, min_radius in ((8, 2, 6.0), (3, 1, 2.0), (12, 3, 20.0)):
+        ref, fast = _both(split_arcs, ep, chains, min_radius=min_radius, window=window, min_points=min_points)
+        _same_arcs(ref, fast)
+    ref, fast = _both(_turnings, ep, chains)
+    assert ref == fast
+    assert fast == _front_kernels.chain_turnings_numpy(ep.normal, chains)
+
+
+def test_on_a_photograph():
+    data = pytest.importorskip("skimage.data")
+    from geomfit.image import as_gray
+
+    gray = as_gray(data.coffee())
+    ref, fast = _both(edge_points, gray, 2.0, 0.008, 0.02)
+    assert len(fast) > 10000 and np.array_equal(ref.xy, fast.xy) and np.array_equal(ref.smooth, fast.smooth)
+    chains = edge_chains(fast, np.deg2rad(35.0), 8)
+    a, b = _both(split_arcs, fast, chains)
+    assert len(b.index) > 300
+    _same_arcs(a, b)
+
+
+def _points(n, seed, scale):
+    """n edge points on a noisy wiggly curve (angles with wraps and reversals)."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.normal(0.0, scale, n))
+    nrm = np.stack([np.cos(t), np.sin(t)], -1)
+    xy = np.cumsum(np.stack([-nrm[:, 1], nrm[:, 0]], -1) + rng.normal(0, 0.2, (n, 2)), 0)
+    rc = np.round(xy[:, ::-1]).astype(np.int64)
+    return EdgePoints(xy, nrm, np.ones(n), rc, (1000, 1000), grad_noise=0.0, sigma=1.5)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 400), st.integers(0, 2**32 - 1), st.sampled_from([0.02, 0.2, 1.0, 3.0]),
+       st.lists(st.integers(0, 60), min_size=0, max_size=8), st.integers(1, 3), st.integers(1, 10),
+       st.booleans())
+def test_arc_pieces_fuzz(n, seed, scale, cuts, window, min_points, noisy):
+    ep = _points(n, seed, scale)
+    if noisy:  # (noise-limited: some chains' angles smoothed, their reversal limits raised)
+        ep = EdgePoints(ep.xy, ep.normal, np.random.default_rng(seed).random(n) + 0.01, ep.rc, ep.shape,
+                        grad_noise=0.05, sigma=1.5)
+    bounds = sorted({0, n, *[min(c * 7, n) for c in cuts]})
+    chains = [np.arange(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    ref, fast = _both(split_arcs, ep, chains, window=window, min_points=min_points)
+    _same_arcs(ref, fast)
+    ref, fast = _both(_turnings, ep, chains)
+    assert ref == fast
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(5, 40), st.integers(5, 40), st.integers(0, 2**32 - 1), st.sampled_from([0.7, 1.5, 3.0]),
+       st.sampled_from(["plain", "nan", "inf", "const"]))
+def test_edge_front_fuzz(h, w, seed, sigma, kind):
+    g = np.random.default_rng(seed).random((h, w))
+    if kind == "nan":
+        g[h // 2, w // 3] = np.nan
+    elif kind == "inf":
+        g[h // 3, w // 2] = np.inf
+    elif kind == "const":
+        g[:] = 0.5
+    with np.errstate(all="ignore"):  # (the NumPy code's warnings on inf and NaN)
+        (s0, ref), (s1, fast) = _both(_front_kernels.edge_front, g, sigma, 0.01, 0.02, 2)
+    assert np.array_equal(s0, s1, equal_nan=True)
+    assert (ref is None) == (fast is None)
+    if ref is not None:
+        assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(ref, fast))
+
+
+def test_non_finite_angles_fall_back():
+    ep = _points(50, 1, 0.2)
+    nrm = ep.normal.copy()
+    nrm[10] = np.nan
+    bad = EdgePoints(ep.xy, nrm, ep.strength, ep.rc, ep.shape)
+    assert _front_kernels.arc_pieces(bad, [np.arange(50)], 6.0, 0.2, 2, 8, np.full(1, np.nan),
+                                     np.zeros(1, bool), 2.0) is None
+    ref, fast = _both(split_arcs, bad, [np.arange(50)])
+    _same_arcs(ref, fast)
+
+
+def test_bad_input_is_an_error():
+    mod = _kernels.native()
+    ang, xy = np.zeros(5), np.zeros((5, 2))
+    one, nan1 = np.ones(1), np.full(1, np.nan)
+    with pytest.raises(ValueError):  # index out of range
+        mod.arc_pieces(np.array([0, 9], np.int64), np.array([0, 2], np.int64), ang, xy, nan1,
+                       np.zeros(1, np.uint8), one, 0.1, 0.2, 2, 2)
+    with pytest.raises(ValueError):  # offsets past the end
+        mod.chain_turnings(np.array([0, 1], np.int64), np.array([0, 3], np.int64), ang)
+    with pytest.raises(ValueError):  # no offsets
+        mod.chain_turnings(np.zeros(0, np.int64), np.zeros(0, np.int64), ang)
+    with pytest.raises(ValueError):  # window 0
+        mod.arc_pieces(np.array([0, 1], np.int64), np.array([0, 2], np.int64), ang, xy, nan1,
+                       np.zeros(1, np.uint8), one, 0.1, 0.2, 0, 2)
+    with pytest.raises(ValueError):  # taps not symmetric
+        mod.edge_front(np.zeros((8, 8)), np.array([1.0, 2.0, 3.0]), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 1)
+    with pytest.raises(ValueError):  # border 0
+        mod.edge_front(np.zeros((8, 8)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 0)
+    smooth, r, *_ = mod.edge_front(np.zeros((0, 0)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 1)
+    assert smooth.shape == (0, 0) and r.size == 0
