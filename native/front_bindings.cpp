@@ -48,16 +48,15 @@ nb::tuple edge_front(D2 g, D1 k0, D1 k1, double low, double high, std::int64_t b
   if (border < 1) throw std::invalid_argument("border must be >= 1");
   if (h * w > (std::size_t{1} << 36)) throw std::invalid_argument("image too large");
   const std::int64_t s = static_cast<std::int64_t>(k0.shape(0) / 2);
+  double* sm = new double[h * w > 0 ? h * w : 1];
+  nb::capsule owner(sm, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+  nb::ndarray<nb::numpy, double> smooth(sm, {h, w}, owner);
   geomfit::image::EdgeFront f;
   {
     nb::gil_scoped_release release;
     f = geomfit::image::edge_front(g.data(), static_cast<std::int64_t>(h), static_cast<std::int64_t>(w), k0.data(),
-                                   k1.data(), s, low, high, border);
+                                   k1.data(), s, low, high, border, sm);
   }
-  double* sm = new double[h * w > 0 ? h * w : 1];
-  std::copy(f.smooth.begin(), f.smooth.end(), sm);
-  nb::capsule owner(sm, [](void* p) noexcept { delete[] static_cast<double*>(p); });
-  nb::ndarray<nb::numpy, double> smooth(sm, {h, w}, owner);
   const auto& e = f.px;
   return nb::make_tuple(smooth, to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
                         to_numpy(e.mp), to_numpy(e.mm), to_numpy(f.x), to_numpy(f.y));

@@ -25,20 +25,20 @@ namespace geomfit::image {
 //   the pixels of nms_hysteresis; their sub-pixel offset along the normal
 //   delta = clip(0.5 (mm - mp) / den, -0.5, 0.5) where den = mm - 2 m0 + mp < 0, else 0.
 struct EdgeFront {
-  std::vector<double> smooth;  // (h, w)
   EdgePixels px;
   std::vector<double> x, y;  // sub-pixel positions
 };
 
+// (smooth: (h, w), written)
 inline EdgeFront edge_front(const double* g, std::int64_t h, std::int64_t w, const double* k0,
-                            const double* k1, std::int64_t s, double low, double high, std::int64_t border) {
+                            const double* k1, std::int64_t s, double low, double high, std::int64_t border,
+                            double* smooth) {
   EdgeFront out;
   const std::size_t n = static_cast<std::size_t>(h * w);
-  out.smooth.assign(n, 0.0);
   std::vector<double> a(n), gx(n), gy(n);
   correlate1d_nearest(g, h, w, k0, s, 1, 0, a.data());                   // rows
   correlate1d_nearest(a.data(), h, w, k1, s, -1, 1, gx.data());          // gx
-  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, out.smooth.data());   // smooth
+  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, smooth);              // smooth
   correlate1d_nearest(g, h, w, k1, s, -1, 0, a.data());                  // d/dy of g
   correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, gy.data());           // gy
   for (std::size_t i = 0; i < n; ++i) a[i] = std::hypot(gx[i], gy[i]);  // mag
