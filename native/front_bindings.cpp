@@ -112,6 +112,32 @@ nb::ndarray<nb::numpy, double> chain_turnings(I1 idx, I1 off, D1 ang) {
   return to_numpy(out);
 }
 
+// join_walk: the chains (flat indices, offsets C + 1), the candidate end pairs p, q (ends
+// 2 c and 2 c + 1 of chain c) and their distances, the shortest joined chain -> (flat,
+// offsets) of the joined chains
+nb::tuple join_walk(I1 idx, I1 off, I1 p, I1 q, D1 dist, std::int64_t min_length) {
+  if (off.shape(0) < 1) throw std::invalid_argument("offsets must have C + 1 entries");
+  const std::size_t nc = off.shape(0) - 1, np_ = p.shape(0);
+  const std::int64_t* o = off.data();
+  if (o[0] != 0 || o[nc] != static_cast<std::int64_t>(idx.shape(0))) throw std::invalid_argument("bad offsets");
+  for (std::size_t c = 0; c < nc; ++c)
+    if (o[c + 1] < o[c]) throw std::invalid_argument("bad offsets");
+  if (q.shape(0) != np_ || dist.shape(0) != np_) throw std::invalid_argument("p, q and dist must have one length");
+  for (std::size_t k = 0; k < np_; ++k) {
+    const std::int64_t a = p.data()[k], b = q.data()[k];
+    if (a < 0 || b < 0 || a >= static_cast<std::int64_t>(2 * nc) || b >= static_cast<std::int64_t>(2 * nc))
+      throw std::invalid_argument("end index out of range");
+    if (a / 2 == b / 2) throw std::invalid_argument("a pair joins a chain to itself");
+  }
+  std::vector<std::int64_t> out, out_off;
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::join_walk(idx.data(), o, static_cast<std::int64_t>(nc), p.data(), q.data(), dist.data(),
+                              static_cast<std::int64_t>(np_), min_length, out, out_off);
+  }
+  return nb::make_tuple(to_numpy(out), to_numpy(out_off));
+}
+
 }  // namespace
 
 void bind_front(nb::module_& m) {
@@ -122,4 +148,6 @@ void bind_front(nb::module_& m) {
         nb::arg("min_points"), "chains cut into arcs in one call (geomfit.image._front_kernels.arc_pieces)");
   m.def("chain_turnings", &chain_turnings, nb::arg("idx"), nb::arg("offsets"), nb::arg("ang"),
         "total turning of the normal along each chain (geomfit.image._front_kernels.chain_turnings)");
+  m.def("join_walk", &join_walk, nb::arg("idx"), nb::arg("offsets"), nb::arg("p"), nb::arg("q"), nb::arg("dist"),
+        nb::arg("min_length"), "chains joined end to end (geomfit.image.detect.chains.join_chains)");
 }

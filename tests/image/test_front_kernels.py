@@ -161,3 +161,47 @@ def test_bad_input_is_an_error():
         mod.edge_front(np.zeros((8, 8)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 0)
     smooth, r, *_ = mod.edge_front(np.zeros((0, 0)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 1)
     assert smooth.shape == (0, 0) and r.size == 0
+
+
+@pytest.mark.parametrize("k", range(5))
+def test_join_walk_is_the_python_loop(k):
+    from geomfit.image.detect.chains import join_chains
+
+    ep = edge_points(_scenes()[k], 1.5, 0.008, 0.02, noise="auto")
+    chains = edge_chains(ep, np.deg2rad(35.0), 2)
+    for gap, angle, min_length in ((5.0, 35.0, 8), (3.0, 20.0, 2), (12.0, 60.0, 30)):
+        ref, fast = _both(join_chains, ep, chains, max_gap=gap, max_angle=np.deg2rad(angle), min_length=min_length)
+        assert len(ref) == len(fast)
+        assert all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(ref, fast))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 40), st.integers(0, 2**32 - 1), st.integers(1, 12))
+def test_join_walk_fuzz(nc, seed, min_length):
+    """Random chains of random lengths with their ends scattered in a small box: many
+    candidate joins, ties of distance, groups of several chains."""
+    from geomfit.image.detect.chains import join_chains
+
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(1, 9, nc)
+    m = int(sizes.sum())
+    xy = np.round(rng.random((m, 2)) * 8.0)  # (integer positions: equal distances)
+    ang = rng.random(m) * 0.5
+    ep = EdgePoints(xy, np.stack([np.cos(ang), np.sin(ang)], -1), np.ones(m), xy[:, ::-1].astype(np.int64), (9, 9))
+    perm = rng.permutation(m)
+    chains = np.split(perm, np.cumsum(sizes)[:-1])
+    ref, fast = _both(join_chains, ep, chains, max_gap=6.0, max_angle=np.deg2rad(80.0), max_offset=6.0,
+                      min_length=min_length, tangent_points=2)
+    assert len(ref) == len(fast)
+    assert all(np.array_equal(x, y) for x, y in zip(ref, fast))
+
+
+def test_join_walk_bad_input():
+    mod = _kernels.native()
+    idx, off = np.arange(4, dtype=np.int64), np.array([0, 2, 4], np.int64)
+    with pytest.raises(ValueError):  # an end of a third chain
+        mod.join_walk(idx, off, np.array([0], np.int64), np.array([5], np.int64), np.ones(1), 1)
+    with pytest.raises(ValueError):  # a chain to itself
+        mod.join_walk(idx, off, np.array([0], np.int64), np.array([1], np.int64), np.ones(1), 1)
+    flat, b = mod.join_walk(idx, off, np.array([1], np.int64), np.array([2], np.int64), np.ones(1), 1)
+    assert flat.tolist() == [0, 1, 2, 3] and b.tolist() == [0, 4]

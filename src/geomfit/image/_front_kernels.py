@@ -8,6 +8,9 @@ reference.
 * :func:`arc_pieces`: the normal angles, arclengths and the split into arcs of every
   chain of :func:`geomfit.image.detect.arcs.split_arcs` (its NumPy code, per chain, is
   the reference).
+* :func:`join_walk`: the joins of :func:`geomfit.image.detect.chains.join_chains` (closest
+  end pairs first) and the walk along each group of joined chains (its Python loop is
+  the reference).
 * :func:`chain_turnings`: the total turning of the normal along each chain (reference
   :func:`chain_turnings_numpy`).
 
@@ -23,7 +26,7 @@ import numpy as np
 
 from . import _kernels, _ndi
 
-__all__ = ["edge_front", "edge_front_numpy", "arc_pieces", "chain_turnings", "chain_turnings_numpy"]
+__all__ = ["edge_front", "edge_front_numpy", "arc_pieces", "chain_turnings", "chain_turnings_numpy", "join_walk"]
 
 
 def _mod(name: str):
@@ -129,3 +132,19 @@ def chain_turnings(normal: np.ndarray, chains: list) -> list[float] | None:
         return []
     idx, off = _flat(chains)
     return mod.chain_turnings(idx, off, angles(normal)).tolist()
+
+
+def join_walk(chains: list, p: np.ndarray, q: np.ndarray, dist: np.ndarray, min_length: int) -> list | None:
+    """The joined chains of :func:`geomfit.image.detect.chains.join_chains` from its
+    candidate end pairs ``(p, q)`` (ends ``2 c``, ``2 c + 1`` of chain ``c``; of different
+    chains) at distances ``dist``, in one native call; None when the kernel is off or a
+    distance is not finite (the caller runs its Python loop)."""
+    mod = _mod("join_walk")
+    if mod is None or not np.isfinite(dist).all():
+        return None
+    idx, off = _flat(chains)
+    flat, bounds = mod.join_walk(idx, off, np.ascontiguousarray(p, dtype=np.int64),
+                                 np.ascontiguousarray(q, dtype=np.int64), np.ascontiguousarray(dist, dtype=np.float64),
+                                 int(min_length))
+    b = bounds.tolist()
+    return [flat[b[k]:b[k + 1]] for k in range(len(b) - 1)]

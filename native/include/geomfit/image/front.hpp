@@ -8,6 +8,7 @@
 // (no FMA: this file is compiled without -mfma), so the outputs are bitwise equal.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -188,6 +189,65 @@ inline void chain_turnings(const std::int64_t* idx, const std::int64_t* off, std
     phi.resize(static_cast<std::size_t>(n));
     unwrap_gather(ang, idx + off[c], n, phi.data());
     out[c] = std::fabs(phi[static_cast<std::size_t>(n - 1)] - phi[0]);
+  }
+}
+
+// The joins of geomfit.image.detect.chains.join_chains: chains idx[off[c] .. off[c + 1])
+// (nc of them), candidate end pairs (p[k], q[k]) at distance dist[k] (end 2 c: the start
+// of chain c, 2 c + 1 its end).  Closest pair first (a stable sort by dist), each end
+// joined at most once and no loop closed; then each group of joined chains walked from
+// one free end to the other (groups in the order of their first chain), every chain in
+// its direction of travel.  Joined chains of at least min_length points are appended to
+// out (offsets in out_off, starting with 0).
+inline void join_walk(const std::int64_t* idx, const std::int64_t* off, std::int64_t nc, const std::int64_t* p,
+                      const std::int64_t* q, const double* dist, std::int64_t np_, std::int64_t min_length,
+                      std::vector<std::int64_t>& out, std::vector<std::int64_t>& out_off) {
+  std::vector<std::int64_t> order(static_cast<std::size_t>(np_));
+  for (std::int64_t k = 0; k < np_; ++k) order[static_cast<std::size_t>(k)] = k;
+  std::stable_sort(order.begin(), order.end(), [dist](std::int64_t a, std::int64_t b) { return dist[a] < dist[b]; });
+  std::vector<std::int64_t> mate(static_cast<std::size_t>(2 * nc), -1), root(static_cast<std::size_t>(nc));
+  for (std::int64_t c = 0; c < nc; ++c) root[static_cast<std::size_t>(c)] = c;
+  auto find = [&root](std::int64_t c) {
+    while (root[static_cast<std::size_t>(c)] != c) {
+      root[static_cast<std::size_t>(c)] = root[static_cast<std::size_t>(root[static_cast<std::size_t>(c)])];
+      c = root[static_cast<std::size_t>(c)];
+    }
+    return c;
+  };
+  for (std::int64_t k : order) {
+    const std::int64_t a = p[k], b = q[k];
+    if (mate[static_cast<std::size_t>(a)] >= 0 || mate[static_cast<std::size_t>(b)] >= 0) continue;
+    const std::int64_t ra = find(a / 2), rb = find(b / 2);
+    if (ra == rb) continue;  // (would close a loop)
+    root[static_cast<std::size_t>(ra)] = rb;
+    mate[static_cast<std::size_t>(a)] = b;
+    mate[static_cast<std::size_t>(b)] = a;
+  }
+  std::vector<char> seen(static_cast<std::size_t>(nc), 0);
+  out_off.assign(1, 0);
+  for (std::int64_t c = 0; c < nc; ++c) {
+    if (seen[static_cast<std::size_t>(c)]) continue;
+    std::int64_t end = 2 * c;  // to a free end of this group
+    while (mate[static_cast<std::size_t>(end)] >= 0) end = mate[static_cast<std::size_t>(end)] ^ 1;
+    const std::size_t first = out.size();
+    for (std::int64_t start = end;;) {
+      const std::int64_t cc = start / 2;
+      seen[static_cast<std::size_t>(cc)] = 1;
+      const std::int64_t lo = off[cc], hi = off[cc + 1];
+      if (start % 2 == 0) {
+        for (std::int64_t i = lo; i < hi; ++i) out.push_back(idx[i]);
+      } else {
+        for (std::int64_t i = hi - 1; i >= lo; --i) out.push_back(idx[i]);
+      }
+      const std::int64_t nxt = mate[static_cast<std::size_t>(start ^ 1)];
+      if (nxt < 0) break;
+      start = nxt;
+    }
+    if (static_cast<std::int64_t>(out.size() - first) >= min_length) {
+      out_off.push_back(static_cast<std::int64_t>(out.size()));
+    } else {
+      out.resize(first);
+    }
   }
 }
 

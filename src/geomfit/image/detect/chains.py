@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _kernels, _ndi
+from .. import _front_kernels, _kernels, _ndi
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
@@ -258,6 +258,9 @@ def join_chains(
     ok &= (np.sum(tan[p] * g, -1) >= 0) & (np.sum(tan[q] * g, -1) <= 0)
     ok &= (cross_p <= max_offset) & (cross_q <= max_offset)
     p, q, dist = p[ok], q[ok], dist[ok]
+    fast = _front_kernels.join_walk(chains, p, q, dist, min_length)  # (None: the loops below)
+    if fast is not None:
+        return fast
     mate = np.full(2 * nc, -1)
     root = np.arange(nc)
 
