@@ -22,6 +22,7 @@ using D2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>
 using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using I1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using U1 = nb::ndarray<const std::uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using I2 = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 
 template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
   T* data = new T[v.empty() ? 1 : v.size()];
@@ -138,6 +139,25 @@ nb::tuple join_walk(I1 idx, I1 off, I1 p, I1 q, D1 dist, std::int64_t min_length
   return nb::make_tuple(to_numpy(out), to_numpy(out_off));
 }
 
+// edge_chains: rc (M, 2) int64 in raster order, normal (M, 2), the image shape, cos of the
+// link angle, the shortest chain -> (nodes, offsets), or None for pixels not in raster
+// order or outside the image
+nb::object edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double cosmax, std::int64_t min_length) {
+  const std::size_t m = rc.shape(0);
+  if (rc.shape(1) != 2 || normal.shape(0) != m || normal.shape(1) != 2)
+    throw std::invalid_argument("rc and normal must be (M, 2)");
+  if (h < 0 || w < 0 || (h + 2) * (w + 2) > (std::int64_t{1} << 40)) throw std::invalid_argument("bad image shape");
+  std::vector<std::int64_t> nodes, offsets;
+  bool ok;
+  {
+    nb::gil_scoped_release release;
+    ok = geomfit::image::edge_chains_sparse(rc.data(), normal.data(), static_cast<std::int64_t>(m), h, w, cosmax,
+                                            min_length, nodes, offsets);
+  }
+  if (!ok) return nb::none();
+  return nb::make_tuple(to_numpy(nodes), to_numpy(offsets));
+}
+
 }  // namespace
 
 void bind_front(nb::module_& m) {
@@ -148,6 +168,9 @@ void bind_front(nb::module_& m) {
         nb::arg("min_points"), "chains cut into arcs in one call (geomfit.image._front_kernels.arc_pieces)");
   m.def("chain_turnings", &chain_turnings, nb::arg("idx"), nb::arg("offsets"), nb::arg("ang"),
         "total turning of the normal along each chain (geomfit.image._front_kernels.chain_turnings)");
+  m.def("front_edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
+        nb::arg("cosmax"), nb::arg("min_length"),
+        "ordered chains of edge pixels in raster order (geomfit.image.detect.chains.edge_chains)");
   m.def("join_walk", &join_walk, nb::arg("idx"), nb::arg("offsets"), nb::arg("p"), nb::arg("q"), nb::arg("dist"),
         nb::arg("min_length"), "chains joined end to end (geomfit.image.detect.chains.join_chains)");
 }

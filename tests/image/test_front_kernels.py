@@ -205,3 +205,49 @@ def test_join_walk_bad_input():
         mod.join_walk(idx, off, np.array([0], np.int64), np.array([1], np.int64), np.ones(1), 1)
     flat, b = mod.join_walk(idx, off, np.array([1], np.int64), np.array([2], np.int64), np.ones(1), 1)
     assert flat.tolist() == [0, 1, 2, 3] and b.tolist() == [0, 4]
+
+
+def _chains_of_all(ep, max_angle, min_length):
+    """The chains by the front end's kernel, the image kernel and the NumPy code."""
+    from geomfit.image.detect.chains import edge_chains_numpy
+
+    cos = np.cos(max_angle)
+    a = _front_kernels.edge_chains(ep.rc, ep.normal, ep.shape, cos, min_length)
+    b = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, cos, min_length)
+    return a, b, edge_chains_numpy(ep, max_angle, min_length)
+
+
+@pytest.mark.parametrize("k", range(5))
+def test_sparse_chains_are_the_image_kernel_and_numpy(k):
+    ep = edge_points(_scenes()[k], 1.5, 0.008, 0.02)
+    for angle, min_length in ((35.0, 2), (35.0, 8), (60.0, 1), (10.0, 20)):
+        a, b, c = _chains_of_all(ep, np.deg2rad(angle), min_length)
+        assert len(a) == len(b) == len(c)
+        assert all(x.dtype == y.dtype == z.dtype and np.array_equal(x, y) and np.array_equal(y, z)
+                   for x, y, z in zip(a, b, c))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 14), st.integers(1, 14), st.floats(0.05, 0.9), st.integers(0, 2**32 - 1),
+       st.sampled_from([0.0, 0.5, 0.9]), st.integers(1, 6))
+def test_sparse_chains_fuzz(h, w, density, seed, cosmax, min_length):
+    """Random pixel sets (blobs, junctions, loops, single pixels) with random normals."""
+    rng = np.random.default_rng(seed)
+    mask = rng.random((h, w)) < density
+    r, c = np.nonzero(mask)
+    ang = rng.random(r.size) * 1.5
+    ep = EdgePoints(np.stack([c, r], -1).astype(float), np.stack([np.cos(ang), np.sin(ang)], -1),
+                    np.ones(r.size), np.stack([r, c], -1), (h, w))
+    a, b, c = _chains_of_all(ep, float(np.arccos(cosmax)), min_length)
+    assert len(a) == len(b) == len(c)
+    assert all(np.array_equal(x, y) and np.array_equal(y, z) for x, y, z in zip(a, b, c))
+
+
+def test_sparse_chains_need_raster_order():
+    rc = np.array([[2, 3], [2, 2]], np.int64)  # (not in raster order)
+    normal = np.array([[1.0, 0.0], [1.0, 0.0]])
+    assert _front_kernels.edge_chains(rc, normal, (5, 5), 0.5, 1) is None
+    assert _front_kernels.edge_chains(np.array([[2, 2], [7, 1]], np.int64), normal, (5, 5), 0.5, 1) is None
+    assert _front_kernels.edge_chains(np.zeros((0, 2), np.int64), np.zeros((0, 2)), (5, 5), 0.5, 1) == []
+    with pytest.raises(ValueError):
+        _kernels.native().front_edge_chains(rc, normal[:1], 5, 5, 0.5, 1)

@@ -8,6 +8,9 @@ reference.
 * :func:`arc_pieces`: the normal angles, arclengths and the split into arcs of every
   chain of :func:`geomfit.image.detect.arcs.split_arcs` (its NumPy code, per chain, is
   the reference).
+* :func:`edge_chains`: the chains of :func:`geomfit.image.detect.chains.edge_chains` with
+  the work over the edge pixels only (reference
+  :func:`geomfit.image.detect.chains.edge_chains_numpy`).
 * :func:`join_walk`: the joins of :func:`geomfit.image.detect.chains.join_chains` (closest
   end pairs first) and the walk along each group of joined chains (its Python loop is
   the reference).
@@ -26,7 +29,7 @@ import numpy as np
 
 from . import _kernels, _ndi
 
-__all__ = ["edge_front", "edge_front_numpy", "arc_pieces", "chain_turnings", "chain_turnings_numpy", "join_walk"]
+__all__ = ["edge_front", "edge_front_numpy", "arc_pieces", "chain_turnings", "chain_turnings_numpy", "join_walk", "edge_chains"]
 
 
 def _mod(name: str):
@@ -148,3 +151,22 @@ def join_walk(chains: list, p: np.ndarray, q: np.ndarray, dist: np.ndarray, min_
                                  int(min_length))
     b = bounds.tolist()
     return [flat[b[k]:b[k + 1]] for k in range(len(b) - 1)]
+
+
+def edge_chains(rc: np.ndarray, normal: np.ndarray, shape: tuple[int, int], cosmax: float,
+                min_length: int) -> list[np.ndarray] | None:
+    """The chains of :func:`geomfit.image.detect.chains.edge_chains` for edge pixels in
+    raster order (as :func:`geomfit.image.edges.edge_points` gives them), over the edge
+    pixels only; None when the kernel is off or the pixels are not in raster order (the
+    caller runs the other kernel or the NumPy code)."""
+    mod = _mod("front_edge_chains")
+    if mod is None:
+        return None
+    out = mod.front_edge_chains(np.ascontiguousarray(rc, dtype=np.int64).reshape(-1, 2),
+                                np.ascontiguousarray(normal, dtype=np.float64).reshape(-1, 2),
+                                int(shape[0]), int(shape[1]), float(cosmax), int(min_length))
+    if out is None:
+        return None
+    nodes, off = out
+    b = off.tolist()
+    return [nodes[b[k]:b[k + 1]] for k in range(len(b) - 1)]

@@ -251,4 +251,140 @@ inline void join_walk(const std::int64_t* idx, const std::int64_t* off, std::int
   }
 }
 
+// The chains of geomfit.image.detect.chains.edge_chains (the result of edge_chains in
+// chains.hpp) with the work over the edge pixels only, not over every pixel of the
+// image: for edge pixels given in raster order (rc (m, 2) strictly increasing in
+// r * w + c, each inside the (h, w) image), the links of each pixel to its four forward
+// neighbours (the same tests of the same values), the diagonal links that short-cut an
+// L-shaped pair dropped, the links listed direction by direction in raster order; then
+// junctions cut out, components, seeds and the walk as there.  Returns false (nothing
+// computed) for pixels not in raster order or outside the image: the caller runs the
+// other kernel.
+inline bool edge_chains_sparse(const std::int64_t* rc, const double* normal, std::int64_t m, std::int64_t h,
+                               std::int64_t w, double cosmax, std::int64_t min_length,
+                               std::vector<std::int64_t>& nodes, std::vector<std::int64_t>& offsets) {
+  nodes.clear();
+  offsets.assign(1, 0);
+  if (m <= 0) return true;
+  if (m >= (std::int64_t{1} << 31) - 1) return false;
+  const std::int64_t W = w + 2, H = h + 2;
+  for (std::int64_t k = 0; k < m; ++k) {
+    const std::int64_t r = rc[2 * k], c = rc[2 * k + 1];
+    if (r < 0 || r >= h || c < 0 || c >= w) return false;
+    if (k > 0 && r * w + c <= rc[2 * k - 2] * w + rc[2 * k - 1]) return false;
+  }
+  auto at = [W](std::int64_t r, std::int64_t c) { return static_cast<std::size_t>(r * W + c); };
+  std::vector<std::int32_t> idx(static_cast<std::size_t>(H * W), -1);
+  for (std::int64_t k = 0; k < m; ++k) idx[at(rc[2 * k] + 1, rc[2 * k + 1] + 1)] = static_cast<std::int32_t>(k);
+  const std::size_t mm = static_cast<std::size_t>(m);
+  static const int DR[4] = {0, 1, 1, 1}, DC[4] = {1, 0, 1, -1};
+  std::vector<unsigned char> bits(mm, 0);  // bit d: the link in direction d accepted
+  for (int d = 0; d < 4; ++d) {
+    const double hyp = std::hypot(static_cast<double>(DR[d]), static_cast<double>(DC[d]));
+    const double offx = static_cast<double>(DC[d]) / hyp, offy = static_cast<double>(DR[d]) / hyp;
+    for (std::int64_t k = 0; k < m; ++k) {
+      const std::int64_t j = idx[at(rc[2 * k] + 1 + DR[d], rc[2 * k + 1] + 1 + DC[d])];
+      if (j < 0) continue;
+      const double ax = normal[2 * k], ay = normal[2 * k + 1];
+      const double dot = ax * normal[2 * j] + ay * normal[2 * j + 1];
+      const bool along = std::fabs(ax * offx + ay * offy) < 0.92;
+      if (dot >= cosmax && along) bits[static_cast<std::size_t>(k)] |= static_cast<unsigned char>(1u << d);
+    }
+  }
+  auto has = [&](std::int64_t r, std::int64_t c, int d) {  // (padded coordinates)
+    const std::int32_t j = idx[at(r, c)];
+    return j >= 0 && ((bits[static_cast<std::size_t>(j)] >> d) & 1u) != 0;
+  };
+  std::vector<unsigned char> keep(mm, 0);
+  for (std::int64_t k = 0; k < m; ++k) {
+    const std::int64_t r = rc[2 * k] + 1, c = rc[2 * k + 1] + 1;  // (1 <= r <= h, 1 <= c <= w)
+    unsigned char b = bits[static_cast<std::size_t>(k)];
+    if ((b & 4u) && ((has(r, c, 0) && has(r, c + 1, 1)) || (has(r, c, 1) && has(r + 1, c, 0)))) b &= 0xFBu;
+    if ((b & 8u) && ((has(r, c - 1, 0) && has(r, c - 1, 1)) || (has(r, c, 1) && has(r + 1, c - 1, 0)))) b &= 0xF7u;
+    keep[static_cast<std::size_t>(k)] = b;
+  }
+  std::vector<std::int64_t> li, lj;
+  for (int d = 0; d < 4; ++d)
+    for (std::int64_t k = 0; k < m; ++k) {
+      if (!((keep[static_cast<std::size_t>(k)] >> d) & 1u)) continue;
+      li.push_back(k);
+      lj.push_back(idx[at(rc[2 * k] + 1 + DR[d], rc[2 * k + 1] + 1 + DC[d])]);
+    }
+  std::vector<std::int64_t> deg(mm, 0);
+  for (std::size_t e = 0; e < li.size(); ++e) {
+    ++deg[static_cast<std::size_t>(li[e])];
+    ++deg[static_cast<std::size_t>(lj[e])];
+  }
+  std::vector<std::int64_t> ki, kj;  // junction pixels (three or more links) cut out
+  for (std::size_t e = 0; e < li.size(); ++e)
+    if (deg[static_cast<std::size_t>(li[e])] < 3 && deg[static_cast<std::size_t>(lj[e])] < 3) {
+      ki.push_back(li[e]);
+      kj.push_back(lj[e]);
+    }
+  std::vector<std::int64_t> nb(2 * mm, -1), nlink(2 * mm, -1);  // two neighbours (and link ids)
+  std::fill(deg.begin(), deg.end(), 0);
+  auto add = [&](std::int64_t a, std::int64_t b, std::int64_t e) {
+    const std::size_t s = static_cast<std::size_t>(a);
+    nb[2 * s + static_cast<std::size_t>(deg[s])] = b;
+    nlink[2 * s + static_cast<std::size_t>(deg[s])] = e;
+    ++deg[s];
+  };
+  for (std::size_t e = 0; e < ki.size(); ++e) {
+    add(ki[e], kj[e], static_cast<std::int64_t>(e));
+    add(kj[e], ki[e], static_cast<std::int64_t>(e));
+  }
+  // components from their smallest node: size and seed (the first end pixel, else the
+  // first pixel, a loop opened at its first link), walked from the seed
+  std::vector<char> seen(mm, 0);
+  std::vector<std::int64_t> stack;
+  for (std::size_t s = 0; s < mm; ++s) {
+    if (seen[s]) continue;
+    std::int64_t size = 0, seed = -1;
+    stack.assign(1, static_cast<std::int64_t>(s));
+    seen[s] = 1;
+    while (!stack.empty()) {
+      const std::int64_t a = stack.back();
+      stack.pop_back();
+      ++size;
+      const std::size_t ua = static_cast<std::size_t>(a);
+      if (deg[ua] == 1 && (seed < 0 || a < seed)) seed = a;
+      for (std::int64_t t = 0; t < deg[ua]; ++t) {
+        const std::int64_t b = nb[2 * ua + static_cast<std::size_t>(t)];
+        if (!seen[static_cast<std::size_t>(b)]) {
+          seen[static_cast<std::size_t>(b)] = 1;
+          stack.push_back(b);
+        }
+      }
+    }
+    if (size < min_length) continue;
+    std::int64_t cut = -1;
+    if (seed < 0) {
+      seed = static_cast<std::int64_t>(s);
+      if (deg[s] == 2) {
+        const std::int64_t e0 = nlink[2 * s], e1 = nlink[2 * s + 1];
+        cut = e0 < e1 ? e0 : e1;
+      }
+    }
+    std::int64_t prev_link = cut, a = seed;
+    for (std::int64_t step = 0; step < size; ++step) {
+      nodes.push_back(a);
+      const std::size_t ua = static_cast<std::size_t>(a);
+      std::int64_t next = -1, via = -1;
+      for (std::int64_t t = 0; t < deg[ua]; ++t) {
+        const std::int64_t e = nlink[2 * ua + static_cast<std::size_t>(t)];
+        if (e != prev_link && e != cut) {
+          next = nb[2 * ua + static_cast<std::size_t>(t)];
+          via = e;
+          break;
+        }
+      }
+      if (next < 0) break;
+      prev_link = via;
+      a = next;
+    }
+    offsets.push_back(static_cast<std::int64_t>(nodes.size()));
+  }
+  return true;
+}
+
 }  // namespace geomfit::image

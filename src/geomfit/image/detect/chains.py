@@ -101,12 +101,15 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
     min_length : int
         Shorter chains are dropped.
 
-    The native kernel (:func:`geomfit.image._kernels.edge_chains`) when there is one, else
-    :func:`edge_chains_numpy` (the same chains).
+    The native kernel over the edge pixels (:func:`geomfit.image._front_kernels.edge_chains`,
+    pixels in raster order) or over the image (:func:`geomfit.image._kernels.edge_chains`)
+    when there is one, else :func:`edge_chains_numpy` (the same chains).
     """
     if len(ep) == 0:
         return []
-    fast = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
+    fast = _front_kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
+    if fast is None:  # (pixels not in raster order, or the front-end kernels off)
+        fast = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
     return fast if fast is not None else edge_chains_numpy(ep, max_angle, min_length)
 
 
