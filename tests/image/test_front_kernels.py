@@ -111,11 +111,17 @@ def test_arc_pieces_fuzz(n, seed, scale, cuts, window, min_points, noisy):
     assert ref == fast
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(st.integers(5, 40), st.integers(5, 40), st.integers(0, 2**32 - 1), st.sampled_from([0.7, 1.5, 3.0]),
-       st.sampled_from(["plain", "nan", "inf", "const"]))
-def test_edge_front_fuzz(h, w, seed, sigma, kind):
-    g = np.random.default_rng(seed).random((h, w))
+       st.sampled_from(["plain", "nan", "inf", "const", "blocks"]), st.sampled_from([1e-6, 0.01, 0.05]),
+       st.integers(1, 4))
+def test_edge_front_fuzz(h, w, seed, sigma, kind, low, border):
+    """(The gradient magnitude is computed only where NMS reads it: blocks give normals
+    exactly along an axis, whose samples reach two pixels.)"""
+    rng = np.random.default_rng(seed)
+    g = rng.random((h, w))
+    if kind == "blocks":
+        g = np.kron(rng.random((h // 4 + 1, w // 4 + 1)), np.ones((4, 4)))[:h, :w]
     if kind == "nan":
         g[h // 2, w // 3] = np.nan
     elif kind == "inf":
@@ -123,7 +129,7 @@ def test_edge_front_fuzz(h, w, seed, sigma, kind):
     elif kind == "const":
         g[:] = 0.5
     with np.errstate(all="ignore"):  # (the NumPy code's warnings on inf and NaN)
-        (s0, ref), (s1, fast) = _both(_front_kernels.edge_front, g, sigma, 0.01, 0.02, 2)
+        (s0, ref), (s1, fast) = _both(_front_kernels.edge_front, g, sigma, low, 2 * low, border)
     assert np.array_equal(s0, s1, equal_nan=True)
     assert (ref is None) == (fast is None)
     if ref is not None:

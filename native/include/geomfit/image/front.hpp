@@ -30,6 +30,87 @@ struct EdgeFront {
   std::vector<double> x, y;  // sub-pixel positions
 };
 
+// mag = hypot(gx, gy) where nms_hysteresis (low, border) can read it, 0 elsewhere: at its
+// candidates (mag >= low, at least border from the image's edges; a pixel whose
+// gx^2 + gy^2 is below low^2, less a margin for the rounding of both, is none), within
+// one pixel of a candidate (a bilinear sample one pixel along a unit normal with both
+// components under 1 in size reads no farther) and, for a candidate whose normal has a
+// component of size 1 or more, at the four pixels of each of its two samples (the
+// indices of bilinear_nearest); everywhere when low <= 0 or NaN.  nms_hysteresis then
+// gives what it gives on the full magnitude (a pixel it reads with weight 0 adds 0
+// either way).
+inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t h, std::int64_t w, double low,
+                                std::int64_t border, double* mag) {
+  const std::size_t n = static_cast<std::size_t>(h * w);
+  if (!(low > 0) || h < 1 || w < 1) {
+    for (std::size_t i = 0; i < n; ++i) mag[i] = std::hypot(gx[i], gy[i]);
+    return;
+  }
+  if (border < 0) border = 0;
+  const double thr2 = low > 1e-100 ? low * low * (1.0 - 1e-9) : 0.0;
+  std::vector<std::uint8_t> st(n, 0);   // bit 0: computed, bit 1: candidate, bit 2: needed
+  std::vector<std::int64_t> axis;      // candidates whose normal has a component of size >= 1
+  for (std::int64_t r = border; r < h - border; ++r) {
+    const double* x = gx + r * w;
+    const double* y = gy + r * w;
+    double* m = mag + r * w;
+    std::uint8_t* s = st.data() + r * w;
+    for (std::int64_t c = border; c < w - border; ++c) {
+      if (x[c] * x[c] + y[c] * y[c] < thr2) continue;
+      const double m0 = std::hypot(x[c], y[c]);
+      m[c] = m0;
+      s[c] = 1;
+      if (m0 >= low) {
+        s[c] = 3;
+        if (!(std::fabs(x[c] / m0) < 1.0) || !(std::fabs(y[c] / m0) < 1.0)) axis.push_back(r * w + c);
+      }
+    }
+  }
+  // needed: within one pixel of a candidate (rows, then columns)
+  std::vector<std::uint8_t> rowc(n, 0);
+  for (std::int64_t r = 0; r < h; ++r) {
+    const std::uint8_t* s = st.data() + r * w;
+    std::uint8_t* o = rowc.data() + r * w;
+    for (std::int64_t c = 0; c < w; ++c) {
+      const std::uint8_t v = s[c] & 2;
+      if (!v) continue;
+      o[c] = 1;
+      if (c > 0) o[c - 1] = 1;
+      if (c + 1 < w) o[c + 1] = 1;
+    }
+  }
+  for (std::int64_t r = 0; r < h; ++r) {
+    const std::uint8_t* up = rowc.data() + (r > 0 ? r - 1 : r) * w;
+    const std::uint8_t* mid = rowc.data() + r * w;
+    const std::uint8_t* dn = rowc.data() + (r + 1 < h ? r + 1 : r) * w;
+    std::uint8_t* s = st.data() + r * w;
+    for (std::int64_t c = 0; c < w; ++c) s[c] |= static_cast<std::uint8_t>((up[c] | mid[c] | dn[c]) << 2);
+  }
+  auto clip = [](std::int64_t v, std::int64_t m) { return v < 0 ? 0 : (v > m - 1 ? m - 1 : v); };
+  auto mark = [&](double row, double col) {
+    if (!std::isfinite(row) || !std::isfinite(col)) return;
+    const double r0f = std::floor(row), c0f = std::floor(col);
+    const double rhi = static_cast<double>(h), chi = static_cast<double>(w);
+    const std::int64_t r0 = static_cast<std::int64_t>(r0f < -1.0 ? -1.0 : (r0f > rhi ? rhi : r0f));
+    const std::int64_t c0 = static_cast<std::int64_t>(c0f < -1.0 ? -1.0 : (c0f > chi ? chi : c0f));
+    const std::int64_t rr[2] = {clip(r0, h), clip(r0 + 1, h)}, cc[2] = {clip(c0, w), clip(c0 + 1, w)};
+    for (std::int64_t i : rr)
+      for (std::int64_t j : cc) st[static_cast<std::size_t>(i * w + j)] |= 4;
+  };
+  for (std::int64_t k : axis) {
+    const double m0 = mag[k], nx = gx[k] / m0, ny = gy[k] / m0;
+    const double rf = static_cast<double>(k / w), cf = static_cast<double>(k % w);
+    mark(rf + ny, cf + nx);
+    mark(rf - ny, cf - nx);
+  }
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::uint8_t s = st[k];
+    if (s & 1) continue;
+    mag[k] = (s & 4) ? std::hypot(gx[k], gy[k]) : 0.0;
+  }
+}
+
+
 // (smooth: (h, w), written)
 inline EdgeFront edge_front(const double* g, std::int64_t h, std::int64_t w, const double* k0,
                             const double* k1, std::int64_t s, double low, double high, std::int64_t border,
@@ -42,7 +123,7 @@ inline EdgeFront edge_front(const double* g, std::int64_t h, std::int64_t w, con
   correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, smooth);              // smooth
   correlate1d_nearest(g, h, w, k1, s, -1, 0, a.data());                  // d/dy of g
   correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, gy.data());           // gy
-  for (std::size_t i = 0; i < n; ++i) a[i] = std::hypot(gx[i], gy[i]);  // mag
+  gradient_magnitude(gx.data(), gy.data(), h, w, low, border, a.data());  // mag
   out.px = nms_hysteresis(a.data(), gx.data(), gy.data(), h, w, low, high, border);
   const std::size_t m = out.px.r.size();
   out.x.resize(m);
