@@ -1,5 +1,6 @@
 """Stage 1, edges: sub-pixel edge points of an image, with its noise and blur estimates
-(numpy only, see :mod:`._ndi`; per-pixel work vectorized).
+(the per-pixel work in one native call, :func:`geomfit.image._front_kernels.edge_front`,
+whose NumPy reference runs where the compiled core is missing; see :mod:`._ndi`).
 
 In: a gray image.  Out: :class:`EdgePoints`.
 

@@ -103,7 +103,9 @@ def split_arcs(
     phi_smooth: float = 2.0,
     phi_factor: float = 0.7,
 ) -> Arcs:
-    """Cut ordered chains into smooth convex arcs (see the module docstring).
+    """Cut ordered chains into smooth convex arcs (see the module docstring): all chains in
+    one native call where there is one (:func:`geomfit.image._front_kernels.arc_pieces`),
+    else the NumPy code here (its reference).
 
     Parameters
     ----------

@@ -10,7 +10,9 @@ cut-out junction pixels left on smooth edges).
   agree; diagonal links that short-cut an L-corner are dropped, junction pixels (three or
   more links) are cut out, loops are opened, and each chain is ordered along the curve
   (one breadth-first search of all chains at once).
-* :func:`join_chains`: chain ends that continue each other across a small gap.
+* :func:`join_chains`: chain ends that continue each other across a small gap (the joins
+  and the walk along each group in one native call where there is one,
+  :func:`geomfit.image._front_kernels.join_walk`).
 """
 
 from __future__ import annotations
