@@ -23,6 +23,8 @@ using D1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>
 using I1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using U1 = nb::ndarray<const std::uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using I2 = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using W2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using WU1 = nb::ndarray<std::uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 template <class T> nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v) {
   T* data = new T[v.empty() ? 1 : v.size()];
@@ -40,27 +42,29 @@ void check_taps(const D1& k, int sym, const char* what) {
 }
 
 // edge_front: gray (H, W), the Gaussian taps k0 and its derivative's k1 (same length),
-// thresholds, border >= 1 -> (smooth (H, W), r, c, m0, nx, ny, mp, mm, x, y)
-nb::tuple edge_front(D2 g, D1 k0, D1 k1, double low, double high, std::int64_t border) {
+// thresholds, border >= 1, the output smooth (H, W) and the working arrays a, gx, gy
+// (H, W) and scratch (2 H W bytes) -> (r, c, m0, nx, ny, mp, mm, x, y); smooth written
+nb::tuple edge_front(D2 g, D1 k0, D1 k1, double low, double high, std::int64_t border, W2 smooth, W2 a, W2 gx,
+                     W2 gy, WU1 scratch) {
   const std::size_t h = g.shape(0), w = g.shape(1);
   if (k0.shape(0) != k1.shape(0)) throw std::invalid_argument("k0 and k1 must have the same length");
   check_taps(k0, 1, "k0");
   check_taps(k1, -1, "k1");
   if (border < 1) throw std::invalid_argument("border must be >= 1");
-  if (h * w > (std::size_t{1} << 36)) throw std::invalid_argument("image too large");
+  for (const W2* o : {&smooth, &a, &gx, &gy})
+    if (o->shape(0) != h || o->shape(1) != w) throw std::invalid_argument("smooth, a, gx, gy must have gray's shape");
+  if (scratch.shape(0) != 2 * h * w) throw std::invalid_argument("scratch must hold 2 H W bytes");
   const std::int64_t s = static_cast<std::int64_t>(k0.shape(0) / 2);
-  double* sm = new double[h * w > 0 ? h * w : 1];
-  nb::capsule owner(sm, [](void* p) noexcept { delete[] static_cast<double*>(p); });
-  nb::ndarray<nb::numpy, double> smooth(sm, {h, w}, owner);
   geomfit::image::EdgeFront f;
   {
     nb::gil_scoped_release release;
     f = geomfit::image::edge_front(g.data(), static_cast<std::int64_t>(h), static_cast<std::int64_t>(w), k0.data(),
-                                   k1.data(), s, low, high, border, sm);
+                                   k1.data(), s, low, high, border, smooth.data(), a.data(), gx.data(), gy.data(),
+                                   scratch.data());
   }
   const auto& e = f.px;
-  return nb::make_tuple(smooth, to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
-                        to_numpy(e.mp), to_numpy(e.mm), to_numpy(f.x), to_numpy(f.y));
+  return nb::make_tuple(to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny), to_numpy(e.mp),
+                        to_numpy(e.mm), to_numpy(f.x), to_numpy(f.y));
 }
 
 void check_chains(const I1& idx, const I1& off, std::size_t m) {
@@ -162,7 +166,7 @@ nb::object edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double 
 
 void bind_front(nb::module_& m) {
   m.def("edge_front", &edge_front, nb::arg("gray"), nb::arg("k0"), nb::arg("k1"), nb::arg("low"), nb::arg("high"),
-        nb::arg("border"), "the edge stage in one call (geomfit.image._front_kernels.edge_front)");
+        nb::arg("border"), nb::arg("smooth"), nb::arg("a"), nb::arg("gx"), nb::arg("gy"), nb::arg("scratch"), "the edge stage in one call (geomfit.image._front_kernels.edge_front)");
   m.def("arc_pieces", &arc_pieces, nb::arg("idx"), nb::arg("offsets"), nb::arg("ang"), nb::arg("xy"), nb::arg("rev"),
         nb::arg("smooth"), nb::arg("ks"), nb::arg("inv_radius"), nb::arg("max_reversal"), nb::arg("window"),
         nb::arg("min_points"), "chains cut into arcs in one call (geomfit.image._front_kernels.arc_pieces)");

@@ -161,12 +161,23 @@ def test_bad_input_is_an_error():
     with pytest.raises(ValueError):  # window 0
         mod.arc_pieces(np.array([0, 1], np.int64), np.array([0, 2], np.int64), ang, xy, nan1,
                        np.zeros(1, np.uint8), one, 0.1, 0.2, 0, 2)
+
+    def front(g, k0, border=1, work_shape=None, scratch=None):
+        shape = g.shape if work_shape is None else work_shape
+        work = [np.empty(shape) for _ in range(4)]
+        scratch = np.empty(2 * g.size, np.uint8) if scratch is None else scratch
+        return mod.edge_front(g, k0, np.array([1.0, 0.0, -1.0]), 0.1, 0.2, border, *work, scratch)
+
     with pytest.raises(ValueError):  # taps not symmetric
-        mod.edge_front(np.zeros((8, 8)), np.array([1.0, 2.0, 3.0]), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 1)
+        front(np.zeros((8, 8)), np.array([1.0, 2.0, 3.0]))
     with pytest.raises(ValueError):  # border 0
-        mod.edge_front(np.zeros((8, 8)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 0)
-    smooth, r, *_ = mod.edge_front(np.zeros((0, 0)), np.ones(3), np.array([1.0, 0.0, -1.0]), 0.1, 0.2, 1)
-    assert smooth.shape == (0, 0) and r.size == 0
+        front(np.zeros((8, 8)), np.ones(3), border=0)
+    with pytest.raises(ValueError):  # working arrays of another shape
+        front(np.zeros((8, 8)), np.ones(3), work_shape=(8, 7))
+    with pytest.raises(ValueError):  # scratch too short
+        front(np.zeros((8, 8)), np.ones(3), scratch=np.empty(64, np.uint8))
+    r, *_ = front(np.zeros((0, 0)), np.ones(3))
+    assert r.size == 0
 
 
 @pytest.mark.parametrize("k", range(5))

@@ -86,8 +86,14 @@ def edge_front(g: np.ndarray, sigma: float, low: float, high: float, border: int
     radius = int(4.0 * float(sigma) + 0.5)
     k0 = np.ascontiguousarray(_ndi.gaussian_kernel1d(sigma, 0, radius)[::-1])
     k1 = np.ascontiguousarray(_ndi.gaussian_kernel1d(sigma, 1, radius)[::-1])
-    smooth, r, c, m0, nx, ny, mp, mm, x, y = mod.edge_front(np.ascontiguousarray(g, dtype=np.float64), k0, k1,
-                                                           float(low), float(high), int(border))
+    g = np.ascontiguousarray(g, dtype=np.float64)
+    # (the output and the working arrays from NumPy's allocator: huge pages for large
+    # images, fewer page faults; the working arrays go when the call returns)
+    smooth = np.empty_like(g)
+    work = [np.empty_like(g) for _ in range(3)]
+    r, c, m0, nx, ny, mp, mm, x, y = mod.edge_front(g, k0, k1, float(low), float(high), int(border), smooth, *work,
+                                                   np.empty(2 * g.size, dtype=np.uint8))
+    del work
     return smooth, ((r, c, m0, nx, ny, mp, mm, x, y) if r.size else None)
 
 

@@ -39,8 +39,9 @@ struct EdgeFront {
 // indices of bilinear_nearest); everywhere when low <= 0 or NaN.  nms_hysteresis then
 // gives what it gives on the full magnitude (a pixel it reads with weight 0 adds 0
 // either way).
+// (scratch: 2 h w bytes, any content)
 inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t h, std::int64_t w, double low,
-                                std::int64_t border, double* mag) {
+                               std::int64_t border, double* mag, std::uint8_t* scratch) {
   const std::size_t n = static_cast<std::size_t>(h * w);
   if (!(low > 0) || h < 1 || w < 1) {
     for (std::size_t i = 0; i < n; ++i) mag[i] = std::hypot(gx[i], gy[i]);
@@ -48,13 +49,15 @@ inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t 
   }
   if (border < 0) border = 0;
   const double thr2 = low > 1e-100 ? low * low * (1.0 - 1e-9) : 0.0;
-  std::vector<std::uint8_t> st(n, 0);   // bit 0: computed, bit 1: candidate, bit 2: needed
+  std::uint8_t* st = scratch;  // bit 0: computed, bit 1: candidate, bit 2: needed
+  std::uint8_t* rowc = scratch + n;
+  std::fill(scratch, scratch + 2 * n, std::uint8_t{0});
   std::vector<std::int64_t> axis;      // candidates whose normal has a component of size >= 1
   for (std::int64_t r = border; r < h - border; ++r) {
     const double* x = gx + r * w;
     const double* y = gy + r * w;
     double* m = mag + r * w;
-    std::uint8_t* s = st.data() + r * w;
+    std::uint8_t* s = st + r * w;
     for (std::int64_t c = border; c < w - border; ++c) {
       if (x[c] * x[c] + y[c] * y[c] < thr2) continue;
       const double m0 = std::hypot(x[c], y[c]);
@@ -67,10 +70,9 @@ inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t 
     }
   }
   // needed: within one pixel of a candidate (rows, then columns)
-  std::vector<std::uint8_t> rowc(n, 0);
   for (std::int64_t r = 0; r < h; ++r) {
-    const std::uint8_t* s = st.data() + r * w;
-    std::uint8_t* o = rowc.data() + r * w;
+    const std::uint8_t* s = st + r * w;
+    std::uint8_t* o = rowc + r * w;
     for (std::int64_t c = 0; c < w; ++c) {
       const std::uint8_t v = s[c] & 2;
       if (!v) continue;
@@ -80,10 +82,10 @@ inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t 
     }
   }
   for (std::int64_t r = 0; r < h; ++r) {
-    const std::uint8_t* up = rowc.data() + (r > 0 ? r - 1 : r) * w;
-    const std::uint8_t* mid = rowc.data() + r * w;
-    const std::uint8_t* dn = rowc.data() + (r + 1 < h ? r + 1 : r) * w;
-    std::uint8_t* s = st.data() + r * w;
+    const std::uint8_t* up = rowc + (r > 0 ? r - 1 : r) * w;
+    const std::uint8_t* mid = rowc + r * w;
+    const std::uint8_t* dn = rowc + (r + 1 < h ? r + 1 : r) * w;
+    std::uint8_t* s = st + r * w;
     for (std::int64_t c = 0; c < w; ++c) s[c] |= static_cast<std::uint8_t>((up[c] | mid[c] | dn[c]) << 2);
   }
   auto clip = [](std::int64_t v, std::int64_t m) { return v < 0 ? 0 : (v > m - 1 ? m - 1 : v); };
@@ -111,20 +113,20 @@ inline void gradient_magnitude(const double* gx, const double* gy, std::int64_t 
 }
 
 
-// (smooth: (h, w), written)
+// (smooth: (h, w), written; a, gx, gy: (h, w) and scratch: 2 h w bytes, the caller's
+// working memory, so that the caller's allocator (NumPy's, with its huge pages for large
+// arrays) provides it)
 inline EdgeFront edge_front(const double* g, std::int64_t h, std::int64_t w, const double* k0,
                             const double* k1, std::int64_t s, double low, double high, std::int64_t border,
-                            double* smooth) {
+                            double* smooth, double* a, double* gx, double* gy, std::uint8_t* scratch) {
   EdgeFront out;
-  const std::size_t n = static_cast<std::size_t>(h * w);
-  std::vector<double> a(n), gx(n), gy(n);
-  correlate1d_nearest(g, h, w, k0, s, 1, 0, a.data());                   // rows
-  correlate1d_nearest(a.data(), h, w, k1, s, -1, 1, gx.data());          // gx
-  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, smooth);              // smooth
-  correlate1d_nearest(g, h, w, k1, s, -1, 0, a.data());                  // d/dy of g
-  correlate1d_nearest(a.data(), h, w, k0, s, 1, 1, gy.data());           // gy
-  gradient_magnitude(gx.data(), gy.data(), h, w, low, border, a.data());  // mag
-  out.px = nms_hysteresis(a.data(), gx.data(), gy.data(), h, w, low, high, border);
+  correlate1d_nearest(g, h, w, k0, s, 1, 0, a);        // rows
+  correlate1d_nearest(a, h, w, k1, s, -1, 1, gx);      // gx
+  correlate1d_nearest(a, h, w, k0, s, 1, 1, smooth);   // smooth
+  correlate1d_nearest(g, h, w, k1, s, -1, 0, a);       // d/dy of g
+  correlate1d_nearest(a, h, w, k0, s, 1, 1, gy);       // gy
+  gradient_magnitude(gx, gy, h, w, low, border, a, scratch);  // mag
+  out.px = nms_hysteresis(a, gx, gy, h, w, low, high, border);
   const std::size_t m = out.px.r.size();
   out.x.resize(m);
   out.y.resize(m);
