@@ -10,7 +10,9 @@ cut-out junction pixels left on smooth edges).
   agree; diagonal links that short-cut an L-corner are dropped, junction pixels (three or
   more links) are cut out, loops are opened, and each chain is ordered along the curve
   (one breadth-first search of all chains at once).
-* :func:`join_chains`: chain ends that continue each other across a small gap.
+* :func:`join_chains`: chain ends that continue each other across a small gap (the joins
+  and the walk along each group in one native call where there is one,
+  :func:`geomfit.image._front_kernels.join_walk`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _kernels, _ndi
+from .. import _front_kernels, _kernels, _ndi
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
@@ -101,12 +103,15 @@ def edge_chains(ep: EdgePoints, max_angle: float = np.deg2rad(35.0), min_length:
     min_length : int
         Shorter chains are dropped.
 
-    The native kernel (:func:`geomfit.image._kernels.edge_chains`) when there is one, else
-    :func:`edge_chains_numpy` (the same chains).
+    The native kernel over the edge pixels (:func:`geomfit.image._front_kernels.edge_chains`,
+    pixels in raster order) or over the image (:func:`geomfit.image._kernels.edge_chains`)
+    when there is one, else :func:`edge_chains_numpy` (the same chains).
     """
     if len(ep) == 0:
         return []
-    fast = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
+    fast = _front_kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
+    if fast is None:  # (pixels not in raster order, or the front-end kernels off)
+        fast = _kernels.edge_chains(ep.rc, ep.normal, ep.shape, np.cos(max_angle), min_length)
     return fast if fast is not None else edge_chains_numpy(ep, max_angle, min_length)
 
 
@@ -258,6 +263,9 @@ def join_chains(
     ok &= (np.sum(tan[p] * g, -1) >= 0) & (np.sum(tan[q] * g, -1) <= 0)
     ok &= (cross_p <= max_offset) & (cross_q <= max_offset)
     p, q, dist = p[ok], q[ok], dist[ok]
+    fast = _front_kernels.join_walk(chains, p, q, dist, min_length)  # (None: the loops below)
+    if fast is not None:
+        return fast
     mate = np.full(2 * nc, -1)
     root = np.arange(nc)
 
