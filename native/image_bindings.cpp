@@ -109,6 +109,30 @@ nb::ndarray<nb::numpy, bool> on_conic(S2 u, S1 px, S1 py, S1 nx, S1 ny, std::int
   return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
 }
 
+// on_conic_at: u (G, 6) conics, tol (G,), (conic, point) index pairs which, idx (K,),
+// the points xy and their normals (M, 2) -> bool (K,): on_conic of each pair
+nb::ndarray<nb::numpy, bool> on_conic_at(D2 u, D1 tol, I1 which, I1 idx, D2 xy, D2 normal, double cosmin,
+                                         double f0) {
+  const std::size_t g = u.shape(0), k = which.shape(0), m = xy.shape(0);
+  if (u.shape(1) != 6 || tol.shape(0) != g) throw std::invalid_argument("u must be (G, 6) and tol (G,)");
+  if (xy.shape(1) != 2 || normal.shape(0) != m || normal.shape(1) != 2)
+    throw std::invalid_argument("xy and normal must be (M, 2)");
+  if (idx.shape(0) != k) throw std::invalid_argument("which and idx must have the same length");
+  const std::int64_t* pw = which.data();
+  const std::int64_t* pi = idx.data();
+  const std::int64_t ng = static_cast<std::int64_t>(g), nm = static_cast<std::int64_t>(m);
+  for (std::size_t q = 0; q < k; ++q)
+    if (pw[q] < 0 || pw[q] >= ng || pi[q] < 0 || pi[q] >= nm) throw std::invalid_argument("index out of range");
+  bool* out = new bool[k > 0 ? k : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::on_conic_at(u.data(), tol.data(), pw, pi, static_cast<std::int64_t>(k), xy.data(), normal.data(),
+                                cosmin, f0, out);
+  }
+  return nb::ndarray<nb::numpy, bool>(out, {k}, owner);
+}
+
 // convex_pairs: x (S, K, 2) arc samples, nin (S, K - 2, 2) inner normals, pair indices
 // ii, jj (P,) into the S arcs -> bool (P,): each arc on the inner side of the other's
 // tangents (geomfit.image.detect.hypotheses.convex_pairs)
@@ -376,6 +400,9 @@ void bind_image(nb::module_& m) {
         "the bridge test of an arc pair's ellipse (geomfit.image.detect.evidence.bridge)");
   m.def("convex_pairs", &convex_pairs, nb::arg("x"), nb::arg("nin"), nb::arg("ii"), nb::arg("jj"), nb::arg("tol"),
         "the convexity test of arc pairs (geomfit.image.detect.hypotheses.convex_pairs)");
+  m.def("on_conic_at", &on_conic_at, nb::arg("u"), nb::arg("tol"), nb::arg("which"), nb::arg("idx"), nb::arg("xy"),
+        nb::arg("normal"), nb::arg("cosmin"), nb::arg("f0"),
+        "(conic, point) index pairs against conics (geomfit.image.detect.conics.on_conic_at)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from geomfit.image import _kernels
 from geomfit.image.detect.chains import edge_chains, edge_chains_numpy
-from geomfit.image.detect.conics import on_conic, on_conic_numpy
+from geomfit.image.detect.conics import on_conic, on_conic_at, on_conic_numpy
 from geomfit.image.edges import edge_points, nms_hysteresis
 from geomfit.image.synthetic import random_scene
 
@@ -338,6 +338,40 @@ def test_on_conic_native_is_the_numpy_code(shape):
         assert np.array_equal(a, on_conic(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5))
 
 
+def test_on_conic_at_native_is_the_numpy_code():
+    rng = np.random.default_rng(17)
+    g, m, k = 30, 500, 4000
+    u = rng.normal(size=(g, 6))
+    u[:15] = np.array([1.0, 0.0, 1.0, -200 / 600, -200 / 600, (2 * 200**2 - 150**2) / 600**2])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    ang = rng.uniform(0, 2 * np.pi, m)
+    xy = np.stack([200 + 150 * np.cos(ang), 200 + 150 * np.sin(ang)], -1) + rng.normal(0, 1.0, (m, 2))
+    normal = np.stack([np.cos(ang), np.sin(ang)], -1) + rng.normal(0, 0.3, (m, 2))
+    which, idx = rng.integers(0, g, k), rng.integers(0, m, k)
+    for tol in (1.5, rng.uniform(0.5, 3.0, g)):
+        for cosmin in (0.0, 0.87):
+            a, b = _both(on_conic_at, u, tol, which, idx, xy, normal, cosmin)
+            assert a.dtype == b.dtype == bool and a.shape == b.shape == (k,) and np.array_equal(a, b)
+            assert np.array_equal(a, on_conic_numpy(u[which].T, xy[idx, 0], xy[idx, 1], normal[idx, 0],
+                                                    normal[idx, 1], np.broadcast_to(tol, (g,))[which], cosmin))
+    assert on_conic_at(u, 3.0, which, idx, xy, normal, 0.5).mean() > 0.2  # (not vacuous)
+    assert on_conic_at(u, 1.5, which[:0], idx[:0], xy, normal, 0.5).shape == (0,)
+
+
+def test_on_conic_at_kernel_checks_its_input():
+    core = _kernels.native()
+    u, t, xy = np.ones((3, 6)), np.ones(3), np.zeros((4, 2))
+    i = np.zeros(2, dtype=np.int64)
+    with pytest.raises(ValueError, match="out of range"):
+        core.on_conic_at(u, t, i + 3, i, xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match="out of range"):
+        core.on_conic_at(u, t, i, i - 1, xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match="same length"):
+        core.on_conic_at(u, t, i, i[:1], xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match=r"\(G, 6\)"):
+        core.on_conic_at(np.ones((3, 5)), t, i, i, xy, xy, 0.5, 600.0)
+
+
 def test_on_conic_kernel_checks_its_buffers():
     core = _kernels.native()
     u = np.ones((6, 3))
@@ -403,6 +437,21 @@ def test_on_conic_never_crashes(p, k, v, t, cosmin):
     with np.errstate(all="ignore"):
         a = on_conic_numpy(u, px, px, px, px, tol, cosmin)
         b = on_conic(u, px, px, px, px, tol, cosmin)
+    assert np.array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 20), st.integers(0, 50), _values, st.sampled_from([0.0, 0.5, 1.0, np.nan]))
+def test_on_conic_at_never_crashes(g, k, v, cosmin):
+    rng = np.random.default_rng(g * 53 + k)
+    u = rng.normal(size=(g, 6))
+    u[rng.random((g, 6)) < 0.2] = v
+    xy = rng.uniform(-10, 10, (12, 2))
+    xy[rng.random((12, 2)) < 0.3] = v
+    which, idx = rng.integers(0, g, k), rng.integers(0, 12, k)
+    tol = np.full(g, v)
+    with np.errstate(all="ignore"):
+        a, b = _both(on_conic_at, u, tol, which, idx, xy, xy[::-1].copy(), cosmin)
     assert np.array_equal(a, b)
 
 

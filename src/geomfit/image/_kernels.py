@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "on_conic_at", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -125,6 +125,19 @@ def on_conic(u, px, py, nx, ny, tol, cosmin: float, f0: float) -> np.ndarray | N
     flat = [_f64(a) if np.ndim(a) == 1 else _c(a, np.float64).reshape(-1) for a in (px, py, nx, ny)]
     out = mod.on_conic(_f64(u), *flat, k, sr, sc, _c(t, np.float64), float(cosmin), float(f0))
     return out.reshape(out_shape)
+
+
+def on_conic_at(u, tol, which, idx, xy, normal, cosmin: float, f0: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.conics.on_conic_at` natively, for ``u`` (G, 6), ``tol``
+    (G,) and points ``xy``, ``normal`` (M, 2) (None when the kernel is off or missing: the
+    caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "on_conic_at"):
+        return None
+    return mod.on_conic_at(_c(u, np.float64).reshape(-1, 6), _c(tol, np.float64).reshape(-1),
+                           _c(which, np.int64).reshape(-1), _c(idx, np.int64).reshape(-1),
+                           _c(xy, np.float64).reshape(-1, 2), _c(normal, np.float64).reshape(-1, 2),
+                           float(cosmin), float(f0))
 
 
 def split_arcs(profiles: list, min_radius: float, max_reversal: float, window: int,

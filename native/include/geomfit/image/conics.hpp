@@ -39,6 +39,19 @@ inline void on_conic(const double* u, std::int64_t us0, std::int64_t us1, std::i
                                     tol[c], cosmin, f0);
 }
 
+// Pairs of (conic, point) given by index: out[i] tests the point idx[i] of xy, normal
+// (m, 2) row-major against the conic which[i] of u (g, 6) row-major, within tol[which[i]]
+// (the indices checked by the caller)
+inline void on_conic_at(const double* u, const double* tol, const std::int64_t* which, const std::int64_t* idx,
+                        std::int64_t k, const double* xy, const double* normal, double cosmin, double f0,
+                        bool* out) {
+  for (std::int64_t i = 0; i < k; ++i) {
+    const std::int64_t c = which[i], a = idx[i];
+    out[i] = on_conic_one(u + 6 * c, 1, xy[2 * a], xy[2 * a + 1], normal[2 * a], normal[2 * a + 1], tol[c], cosmin,
+                          f0);
+  }
+}
+
 // The per-conic and per-arc data of the agreement test
 // (geomfit.image.detect.hypotheses.agreement_near), each computed by the NumPy code.
 struct ConicSide {

@@ -13,7 +13,8 @@ import numpy as np
 
 from .. import _kernels
 
-__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "on_conic_numpy", "BoxQuery", "RingQuery",
+__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "on_conic_numpy", "on_conic_at",
+           "on_conic_at_numpy", "BoxQuery", "RingQuery",
            "ring_bounds", "elliptical_radius", "valid_ellipse", "valid_conic", "inside",
            "outward", "inside_distance", "ellipses_of"]
 
@@ -92,6 +93,27 @@ def on_conic_numpy(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray
         good &= np.abs(gx * nx + gy * ny) >= cosmin * gn
         good &= gn > 0
     return good
+
+
+def on_conic_at(u: np.ndarray, tol, which: np.ndarray, idx: np.ndarray, xy: np.ndarray, normal: np.ndarray,
+                cosmin: float) -> np.ndarray:
+    """(K,) bool: :func:`on_conic` of each (conic, point) pair given by index, the conic
+    ``which[i]`` of ``u`` (G, 6) with its ``tol`` (a float or (G,)) and the point
+    ``idx[i]`` of ``xy`` with its edge normal ``normal`` (M, 2): the pairs of a query,
+    without gathering the points and conics into (K,) arrays first.  The native kernel
+    (:func:`geomfit.image._kernels.on_conic_at`: the same booleans) when there is one,
+    else :func:`on_conic_at_numpy`."""
+    t = np.broadcast_to(np.asarray(tol, dtype=float), (u.shape[0],))
+    fast = _kernels.on_conic_at(u, t, which, idx, xy, normal, cosmin, F0)
+    return fast if fast is not None else on_conic_at_numpy(u, t, which, idx, xy, normal, cosmin)
+
+
+def on_conic_at_numpy(u: np.ndarray, tol, which: np.ndarray, idx: np.ndarray, xy: np.ndarray, normal: np.ndarray,
+                      cosmin: float) -> np.ndarray:
+    """:func:`on_conic_at` in NumPy (the reference of the native kernel)."""
+    t = np.broadcast_to(np.asarray(tol, dtype=float), (u.shape[0],))
+    q, nrm = xy[idx], normal[idx]
+    return on_conic_numpy(u[which].T, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], t[which], cosmin)
 
 
 class BoxQuery:

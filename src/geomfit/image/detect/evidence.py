@@ -19,7 +19,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import _kernels, _ndi
-from .conics import BoxQuery, RingQuery, conic_eval, ellipses_of, on_conic, outward, perimeter
+from .conics import (
+    BoxQuery,
+    RingQuery,
+    conic_eval,
+    ellipses_of,
+    on_conic,
+    on_conic_at,
+    outward,
+    perimeter,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
@@ -215,7 +224,7 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
     ``min_arc_fraction`` of that arc qualifies (a straight edge touching the ellipse
     contributes nothing).  ``queries``: the ``(BoxQuery, RingQuery)`` of ``ep.xy`` (built
     here if not given).  All conics are tested in one batch: the ring query of every
-    ellipse (:meth:`~.conics.RingQuery.many`), one :func:`~.conics.on_conic` call on all
+    ellipse (:meth:`~.conics.RingQuery.many`), one :func:`~.conics.on_conic_at` call on all
     (conic, point) pairs, the arc fractions counted per (conic, arc)."""
     from ...models.conic import ConicType
 
@@ -236,11 +245,10 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
         which.append(np.full(near.size, k, dtype=np.int64))
         idx.append(near)
     which, idx = np.concatenate(which), np.concatenate(idx)
-    srt = np.argsort(which, kind="stable")  # (by conic, points ascending within each)
-    which, idx = which[srt], idx[srt]
-    q = ep.xy[idx]
-    nrm = ep.normal[idx]
-    good = on_conic(u[which].T, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol[which], cosmin)
+    if which.size > 1 and (which[1:] < which[:-1]).any():  # (the ring query's are in order)
+        srt = np.argsort(which, kind="stable")  # (by conic, points ascending within each)
+        which, idx = which[srt], idx[srt]
+    good = on_conic_at(u, tol, which, idx, ep.xy, ep.normal, cosmin)
     which, idx = which[good], idx[good]
     a = arc_of[idx]
     on_arc = a >= 0

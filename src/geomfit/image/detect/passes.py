@@ -20,7 +20,7 @@ import dataclasses
 
 import numpy as np
 
-from .conics import RingQuery, on_conic, perimeter, valid_ellipse
+from .conics import RingQuery, on_conic_at, perimeter, valid_ellipse
 from .context import Scale
 from .evidence import bridge, bridge_args, polarity, support
 from .fits import check_groups, loc_noise, max_residual
@@ -265,8 +265,7 @@ def pair_pass(free, must, claimed, out, S: Scale) -> None:
     if loose.size and ks.size:  # the loose points on each grown conic, all at once
         which, near = RingQuery(ep.xy[loose]).many(cen[ks], semi[ks], ang[ks], np.full(ks.size, float(tol)))
         box = loose[near]
-        bx, bn = ep.xy[box], ep.normal[box]
-        good = on_conic(uu[ks[which]].T, bx[:, 0], bx[:, 1], bn[:, 0], bn[:, 1], tol, S.cosmin)
+        good = on_conic_at(uu, float(tol), ks[which], box, ep.xy, ep.normal, S.cosmin)
         which, box = which[good], box[good]
         bounds = np.searchsorted(which, np.arange(ks.size + 1))
         extra = [box[bounds[j]:bounds[j + 1]] for j in range(ks.size)]
