@@ -320,8 +320,21 @@ class NativeConicFit(ConicFit):
 
     def __getitem__(self, idx):
         """Select problems (:meth:`ConicFit.__getitem__`), keeping the kernel's ellipse (a
-        recomputation in Python could differ from it in the last bit)."""
-        sub = super().__getitem__(idx)
+        recomputation in Python could differ from it in the last bit).  Where the batch's
+        covariances are not made yet, the selection's are made on its first use, of its
+        problems only (:meth:`_cov_rows`: the same numbers, each problem's covariance
+        depending on its own points alone)."""
+        d = self.__dict__
+        if "normalized_cov" in d or "_cov_fn" in d or _raw_of(d) is None or self.status.ndim == 0:
+            sub = super().__getitem__(idx)
+        else:
+            rows = np.arange(self.status.size).reshape(self.status.shape)[idx]
+            sub = type(self)(
+                u=self.u[idx], method=self.method, status=self.status[idx], n_iter=self.n_iter[idx],
+                cost=self.cost[idx], residuals=self.residuals[idx], sigma=self.sigma[idx], model=self.model,
+                _cov_fn=self._cov_rows(rows),
+                _extra={k: (v[idx] if isinstance(v, np.ndarray) and v.ndim else v) for k, v in self._extra.items()},
+            )
         e = self.ellipse
         val = object.__new__(_Ellipse)
         val.__dict__.update(center=e.center[idx], semi_axes=e.semi_axes[idx], angle=e.angle[idx],
@@ -357,6 +370,23 @@ class NativeConicFit(ConicFit):
         # (the ConicFit field, as a method: covariances on first use, nothing made per fit;
         # a value given to dataclasses.replace or set by __setstate__ shadows it)
         return self._native_cov()
+
+    def _cov_rows(self, rows: np.ndarray):
+        """A function giving the normalized covariances of the problems ``rows`` (an int
+        array of any shape: the result has its shape + (6, 6)), from copies of their inputs
+        (the batch's own arrays are not kept)."""
+        xf, off, wf, cf, f0, n_threads = self._core_args
+        rec, ints = self._raw[0], self._raw[1]
+        r = rows.reshape(-1)
+        lens = off[r + 1] - off[r]
+        sub_off = np.zeros(r.size + 1, dtype=np.int64)
+        np.cumsum(lens, out=sub_off[1:])
+        at = np.repeat(off[r] - sub_off[:-1], lens) + np.arange(int(sub_off[-1]))
+        args = (np.ascontiguousarray(xf[at]), sub_off, None if wf is None else np.ascontiguousarray(wf[at]),
+                None if cf is None else np.ascontiguousarray(cf[at]), np.ascontiguousarray(rec[r]),
+                np.ascontiguousarray(ints[r]), f0, n_threads)
+        shape = rows.shape + (6, 6)
+        return lambda: core().conic_cov(*args).reshape(shape)
 
     def _native_cov(self):
         xf, off, wf, cf, f0, n_threads = self._core_args

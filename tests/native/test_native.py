@@ -164,6 +164,26 @@ def test_bit_identical_for_any_thread_count_and_batch(method):
     np.testing.assert_array_equal(sub.u, one.u[[5, 17, 299]])
 
 
+@pytest.mark.parametrize("method", ["hyper_ls", "fns", "ml"])
+def test_selection_covariance_is_the_batch_rows(method):
+    """A selection of a batch made before the batch's covariances computes only its own
+    problems' (NativeConicFit.__getitem__): the same numbers as the rows of the batch's."""
+    rng = np.random.default_rng(4)
+    x = arcs(40, n=30, sigma=0.5, seed=3)
+    w = (rng.random(x.shape[:-1]) < 0.8).astype(float)
+    sets = [x[i, : 8 + i % 20] for i in range(40)]
+    for data, kw in ((x, {}), (x, {"weights": w}), (x, {"cov": np.diag([1.0, 2.0])}), (sets, {})):
+        full = geomfit.fit_conic(data, method, errors="nan", **kw)
+        ref = full.normalized_cov
+        for idx in (3, [4, 1, 7], slice(2, 9), np.arange(40) % 3 == 0, np.array([[0, 5], [6, 2]])):
+            sel = geomfit.fit_conic(data, method, errors="nan", **kw)[idx]
+            np.testing.assert_array_equal(sel.normalized_cov, ref[idx])
+            np.testing.assert_array_equal(sel.ellipse_std, full[idx].ellipse_std)
+            np.testing.assert_array_equal(sel.u, full.u[idx])
+    sel = geomfit.fit_conic(x, method, errors="nan")[[2, 3]][1]  # (a selection of a selection)
+    np.testing.assert_array_equal(sel.normalized_cov, geomfit.fit_conic(x, method, errors="nan").normalized_cov[3])
+
+
 @pytest.fixture
 def isa_base():
     """The baseline kernel build for the test, then the best one again."""
