@@ -20,6 +20,7 @@
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
 #include "geomfit/image/fits.hpp"
+#include "geomfit/image/interference.hpp"
 #include "geomfit/image/neighbours.hpp"
 #include "geomfit/image/pairs.hpp"
 
@@ -131,6 +132,27 @@ nb::ndarray<nb::numpy, bool> on_conic_at(D2 u, D1 tol, I1 which, I1 idx, D2 xy, 
                                 cosmin, f0, out);
   }
   return nb::ndarray<nb::numpy, bool>(out, {k}, owner);
+}
+
+// interfered: the conic u (6,), the ellipse's points pts (K, 2), the edge points xy (M, 2),
+// the radius and foreign_dist -> bool (K,), or None for non-finite points or radius (the
+// caller runs the NumPy code)
+nb::object interfered(D1 u, D2 pts, D2 xy, double r, double foreign_dist, double f0) {
+  if (u.shape(0) != 6 || pts.shape(1) != 2 || xy.shape(1) != 2)
+    throw std::invalid_argument("u must be (6,), pts and xy (N, 2)");
+  const std::size_t k = pts.shape(0);
+  const double* q = pts.data();
+  if (std::isinf(r)) return nb::none();
+  for (std::size_t i = 0; i < 2 * k; ++i)
+    if (!std::isfinite(q[i])) return nb::none();
+  bool* out = new bool[k > 0 ? k : 1];
+  nb::capsule owner(out, [](void* v) noexcept { delete[] static_cast<bool*>(v); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::interfered(u.data(), q, static_cast<std::int64_t>(k), xy.data(),
+                               static_cast<std::int64_t>(xy.shape(0)), r, foreign_dist, f0, out);
+  }
+  return nb::cast(nb::ndarray<nb::numpy, bool>(out, {k}, owner));
 }
 
 // convex_pairs: x (S, K, 2) arc samples, nin (S, K - 2, 2) inner normals, pair indices
@@ -400,6 +422,9 @@ void bind_image(nb::module_& m) {
         "the bridge test of an arc pair's ellipse (geomfit.image.detect.evidence.bridge)");
   m.def("convex_pairs", &convex_pairs, nb::arg("x"), nb::arg("nin"), nb::arg("ii"), nb::arg("jj"), nb::arg("tol"),
         "the convexity test of arc pairs (geomfit.image.detect.hypotheses.convex_pairs)");
+  m.def("interfered", &interfered, nb::arg("u"), nb::arg("pts"), nb::arg("xy"), nb::arg("r"),
+        nb::arg("foreign_dist"), nb::arg("f0"),
+        "points of an ellipse with a foreign edge point near (geomfit.image.detect.evidence.interfered)");
   m.def("on_conic_at", &on_conic_at, nb::arg("u"), nb::arg("tol"), nb::arg("which"), nb::arg("idx"), nb::arg("xy"),
         nb::arg("normal"), nb::arg("cosmin"), nb::arg("f0"),
         "(conic, point) index pairs against conics (geomfit.image.detect.conics.on_conic_at)");

@@ -372,6 +372,33 @@ def test_on_conic_at_kernel_checks_its_input():
         core.on_conic_at(np.ones((3, 5)), t, i, i, xy, xy, 0.5, 600.0)
 
 
+def test_interfered_native_is_the_numpy_code():
+    from geomfit.image import detect_ellipses
+    from geomfit.image.detect.evidence import interfered, interfered_numpy
+    from geomfit.image.edges import EdgePoints
+
+    n_hit = 0
+    for s in (0, 3, 8):
+        img = random_scene(s).image
+        ep = edge_points(img, 1.5, 0.008, 0.02)
+        for e in detect_ellipses(img):
+            for radius, fd in ((4.5, 0.5), (2.0, 1.0), (8.0, 0.25)):
+                a, b = _both(interfered, e.u, e.points, ep, radius, fd)
+                assert a.dtype == b.dtype == bool and np.array_equal(a, b)
+                assert np.array_equal(a, interfered_numpy(e.u, e.points, ep, radius, fd))
+                n_hit += int(a.sum())
+    assert n_hit > 50  # (not vacuous)
+    rng = np.random.default_rng(3)  # random points, some on a circle
+    xy = np.concatenate([rng.uniform(0, 100, (400, 2)), 50 + 30 * np.stack([np.cos(t := rng.uniform(0, 7, 300)),
+                                                                            np.sin(t)], -1)])
+    ep = EdgePoints(xy, np.zeros_like(xy), np.ones(len(xy)), np.zeros((len(xy), 2), int), (100, 100))
+    u = np.array([1.0, 0.0, 1.0, -50 / 600, -50 / 600, (2 * 50**2 - 30**2) / 600**2])
+    for pts in (xy[400:450], rng.uniform(-20, 120, (60, 2)), xy[:1], np.round(xy[400:420])):
+        for radius in (0.5, 3.0, 1e-3, 0.0, np.inf):
+            a, b = _both(interfered, u, pts, ep, radius, 0.5)
+            assert np.array_equal(a, b)
+
+
 def test_on_conic_kernel_checks_its_buffers():
     core = _kernels.native()
     u = np.ones((6, 3))
@@ -453,6 +480,25 @@ def test_on_conic_at_never_crashes(g, k, v, cosmin):
     with np.errstate(all="ignore"):
         a, b = _both(on_conic_at, u, tol, which, idx, xy, xy[::-1].copy(), cosmin)
     assert np.array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 30), st.integers(0, 60), _values, st.sampled_from([0.0, 0.5, 3.0, np.nan, np.inf]))
+def test_interfered_never_crashes(k, m, v, radius):
+    from geomfit.image.detect.evidence import interfered
+    from geomfit.image.edges import EdgePoints
+
+    rng = np.random.default_rng(k * 61 + m)
+    u = rng.normal(size=6)
+    u[rng.random(6) < 0.2] = v
+    xy = rng.uniform(-10, 10, (m, 2))
+    xy[rng.random((m, 2)) < 0.2] = v
+    pts = rng.uniform(-10, 10, (k, 2))
+    pts[rng.random((k, 2)) < 0.1] = v
+    ep = EdgePoints(xy, np.zeros_like(xy), np.ones(m), np.zeros((m, 2), int), (20, 20))
+    with np.errstate(all="ignore"):
+        a, b = _both(interfered, u, pts, ep, radius, 0.5)
+    assert a.shape == b.shape == (k,) and np.array_equal(a, b)
 
 
 @settings(max_examples=80, deadline=None)

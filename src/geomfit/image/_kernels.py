@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "on_conic_at", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -138,6 +138,17 @@ def on_conic_at(u, tol, which, idx, xy, normal, cosmin: float, f0: float) -> np.
                            _c(which, np.int64).reshape(-1), _c(idx, np.int64).reshape(-1),
                            _c(xy, np.float64).reshape(-1, 2), _c(normal, np.float64).reshape(-1, 2),
                            float(cosmin), float(f0))
+
+
+def interfered(u, pts, xy, radius: float, foreign_dist: float, f0: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.evidence.interfered` natively (the same booleans; None
+    when the kernel is off or missing, or for non-finite points or radius: the caller runs
+    the NumPy code)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "interfered"):
+        return None
+    return mod.interfered(_c(u, np.float64).reshape(6), _c(pts, np.float64).reshape(-1, 2),
+                          _c(xy, np.float64).reshape(-1, 2), float(radius), float(foreign_dist), float(f0))
 
 
 def split_arcs(profiles: list, min_radius: float, max_reversal: float, window: int,

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import _kernels, _ndi
 from .conics import (
+    F0,
     BoxQuery,
     RingQuery,
     conic_eval,
@@ -33,7 +34,7 @@ from .conics import (
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
 
-__all__ = ["support", "bridge", "bridge_numpy", "bridge_args", "occluded_bins", "gather", "interfered", "explained",
+__all__ = ["support", "bridge", "bridge_numpy", "bridge_args", "occluded_bins", "gather", "interfered", "interfered_numpy", "explained",
            "polarity"]
 
 
@@ -267,7 +268,15 @@ def interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float, fo
     """(K,) bool: which points ``pts`` (K, 2) of the ellipse ``u`` (6,) have a foreign edge
     pixel (one more than ``foreign_dist`` px off the ellipse) within ``radius``: the
     smoothing of the edge detector mixes the two edges' gradients, which pulls the point
-    off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away)."""
+    off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away).  The native
+    kernel (:func:`geomfit.image._kernels.interfered`: the same booleans) when there is
+    one, else :func:`interfered_numpy`."""
+    fast = _kernels.interfered(u, pts, ep.xy, radius, foreign_dist, F0) if len(pts) else None
+    return fast if fast is not None else interfered_numpy(u, pts, ep, radius, foreign_dist)
+
+
+def interfered_numpy(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float, foreign_dist: float) -> np.ndarray:
+    """:func:`interfered` in NumPy (the reference of the native kernel)."""
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     # only the edge points within reach of the points' bounding box can be near one
