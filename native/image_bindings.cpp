@@ -359,9 +359,13 @@ nb::object diff_medians(Img g) {
 
 // ring_many: the grid of a RingQuery (cells' centres cx, cy, cell ids, start, order, the
 // half-diagonal) and E ellipses (centres (E, 2), semi-axes (E, 2), cos, sin of their
-// angles, tolerances) -> (which, idx)
+// angles, tolerances), and the grid's columns nx, origin and cell side (nx <= 0: each
+// query scans every cell); with u (E, 6), on_tol (E,) and the grid's points xy and their
+// normals (M, 2), only the points on_conic of each ellipse's conic -> (which, idx)
 nb::tuple ring_many(D1 cx, D1 cy, I1 cells, I1 start, I1 order, double half, D2 center, D2 semi, D1 ct, D1 st,
-                    D1 tol) {
+                    D1 tol, std::int64_t nx, double lox, double loy, double cell, std::optional<D2> u,
+                    std::optional<D1> on_tol, std::optional<D2> xy, std::optional<D2> normal, double cosmin,
+                    double f0) {
   const std::size_t nc = cells.shape(0), ne = center.shape(0);
   if (cx.shape(0) != nc || cy.shape(0) != nc) throw std::invalid_argument("cx, cy, cells: one per cell");
   if (center.shape(1) != 2 || semi.shape(0) != ne || semi.shape(1) != 2 || ct.shape(0) != ne ||
@@ -376,12 +380,36 @@ nb::tuple ring_many(D1 cx, D1 cy, I1 cells, I1 start, I1 order, double half, D2 
   }
   for (std::int64_t q = 0; q < no; ++q)
     if (order.data()[q] < 0) throw std::invalid_argument("bad grid");
-  geomfit::image::RingGrid g{cx.data(), cy.data(), cells.data(), st_, order.data(), static_cast<std::int64_t>(nc), half};
+  // (the dense map of cell ids: where the grid is nx columns of whole rows)
+  std::vector<std::int64_t> dense;
+  const std::int64_t n_total = ns - 1;
+  const bool gridded = nx > 0 && n_total > 0 && n_total % nx == 0 && std::isfinite(lox) && std::isfinite(loy) &&
+                       cell > 0 && std::isfinite(cell);
+  if (gridded) {
+    dense.assign(static_cast<std::size_t>(n_total), -1);
+    for (std::size_t j = 0; j < nc; ++j) dense[static_cast<std::size_t>(cells.data()[j])] = static_cast<std::int64_t>(j);
+  }
+  geomfit::image::RingGrid g{cx.data(), cy.data(), cells.data(), st_, order.data(), static_cast<std::int64_t>(nc), half,
+                             gridded ? nx : 0, gridded ? n_total / nx : 0, lox, loy, cell,
+                             gridded ? dense.data() : nullptr};
+  geomfit::image::OnConicFilter on{};
+  const bool filter = u.has_value();
+  if (filter) {
+    if (!on_tol || !xy || !normal) throw std::invalid_argument("the on-conic test needs u, on_tol, xy and normal");
+    if (u->shape(0) != ne || u->shape(1) != 6 || on_tol->shape(0) != ne)
+      throw std::invalid_argument("u must be (E, 6) and on_tol (E,)");
+    if (xy->shape(1) != 2 || normal->shape(0) != xy->shape(0) || normal->shape(1) != 2)
+      throw std::invalid_argument("xy and normal must be (M, 2)");
+    const std::int64_t m = static_cast<std::int64_t>(xy->shape(0));
+    for (std::int64_t q = 0; q < no; ++q)
+      if (order.data()[q] >= m) throw std::invalid_argument("the grid's points are not those of xy");
+    on = {u->data(), on_tol->data(), xy->data(), normal->data(), cosmin, f0};
+  }
   std::vector<std::int64_t> which, idx;
   {
     nb::gil_scoped_release release;
     geomfit::image::ring_many(g, static_cast<std::int64_t>(ne), center.data(), semi.data(), ct.data(), st.data(),
-                              tol.data(), which, idx);
+                              tol.data(), which, idx, filter ? &on : nullptr);
   }
   return nb::make_tuple(to_numpy(which), to_numpy(idx));
 }
@@ -415,7 +443,10 @@ void bind_image(nb::module_& m) {
         "the medians of the noise estimate (geomfit.image.edges.noise_level)");
   m.def("ring_many", &ring_many, nb::arg("cx"), nb::arg("cy"), nb::arg("cells"), nb::arg("start"),
         nb::arg("order"), nb::arg("half"), nb::arg("center"), nb::arg("semi"), nb::arg("ct"), nb::arg("st"),
-        nb::arg("tol"), "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many)");
+        nb::arg("tol"), nb::arg("nx"), nb::arg("lox"), nb::arg("loy"), nb::arg("cell"), nb::arg("u").none(),
+        nb::arg("on_tol").none(), nb::arg("xy").none(), nb::arg("normal").none(), nb::arg("cosmin"), nb::arg("f0"),
+        "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many), optionally only those "
+        "on its conic (RingQuery.many_on_conic)");
   m.def("bridge", &bridge, nb::arg("cx"), nb::arg("cy"), nb::arg("a"), nb::arg("b"), nb::arg("angle"),
         nb::arg("nbins"), nb::arg("pa"), nb::arg("pb"), nb::arg("pts"), nb::arg("h"), nb::arg("w"),
         nb::arg("smooth").none(), nb::arg("sigma"), nb::arg("settings"), nb::arg("need"),

@@ -564,6 +564,46 @@ def test_ring_query_native_is_the_numpy_code(n, e, seed, cell):
     assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 400), st.integers(0, 40), st.integers(0, 2**32 - 1), st.sampled_from([3.0, 12.0]))
+def test_ring_query_on_conic_native_is_the_numpy_code(n, e, seed, cell):
+    """The ring query with the on-conic test of its points (random points and normals,
+    points on a circle, ellipses of every size, NaN axes) as the NumPy query and test."""
+    from geomfit.image.detect.conics import RingQuery
+
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 7, n)
+    xy = np.where(rng.random((n, 1)) < 0.5, rng.uniform(0, 300, (n, 2)),
+                  150 + 80 * np.stack([np.cos(t), np.sin(t)], -1) + rng.normal(0, 0.5, (n, 2)))
+    normal = np.stack([np.cos(t), np.sin(t)], -1) + rng.normal(0, 0.2, (n, 2))
+    rq = RingQuery(xy, cell=cell)
+    c, s = rng.uniform(100, 200, (e, 2)), rng.uniform(0.5, 150, (e, 2))
+    c[::3], s[::3] = 150.0, 80.0 + rng.normal(0, 1, (len(s[::3]), 2))
+    s[1::7, 1] = np.nan
+    ang, tol = rng.uniform(-3, 3, e), rng.uniform(0.0, 4.0, e)
+    u = np.array([[1.0, 0.0, 1.0, -150 / 600, -150 / 600, (2 * 150**2 - 80**2) / 600**2]]).repeat(e, 0)
+    u[1::2] = rng.normal(size=(len(u[1::2]), 6))
+    for cosmin in (0.0, 0.9):
+        with np.errstate(all="ignore"):
+            (wa, ia), (wb, ib) = _both(rq.many_on_conic, c, s, ang, tol, u, xy, normal, cosmin)
+            w0, i0 = rq.many(c, s, ang, tol)
+        assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
+        assert wa.size <= w0.size
+
+
+def test_ring_query_on_conic_checks_its_input():
+    from geomfit.image.detect.conics import RingQuery
+
+    rq = RingQuery(np.random.default_rng(0).uniform(0, 50, (30, 2)))
+    one = np.ones((1, 2))
+    with pytest.raises(ValueError, match="not those of xy"):
+        rq.many_on_conic(one * 25, one * 10, np.zeros(1), np.ones(1), np.ones((1, 6)), np.zeros((5, 2)),
+                         np.zeros((5, 2)), 0.5)
+    with pytest.raises(ValueError, match=r"\(E, 6\)"):
+        rq.many_on_conic(one * 25, one * 10, np.zeros(1), np.ones(1), np.ones((2, 6)), np.zeros((30, 2)),
+                         np.zeros((30, 2)), 0.5)
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render

@@ -243,7 +243,7 @@ def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, 
                               float(cosmin), float(f0))
 
 
-def ring_many(ring, centers, semis, angles, tols):
+def ring_many(ring, centers, semis, angles, tols, on=None):
     """:meth:`geomfit.image.detect.conics.RingQuery.many` natively: ``(which, idx)``
     (None when the kernel is off or there is no ellipse: the caller runs the NumPy code).
     The angles' cosines and sines are NumPy's, of the whole array (the per-ellipse NumPy
@@ -258,7 +258,15 @@ def ring_many(ring, centers, semis, angles, tols):
     return mod.ring_many(_c(ring.cx, np.float64), _c(ring.cy, np.float64), _c(ring.cells, np.int64),
                          _c(ring.start, np.int64), _c(ring.order, np.int64), float(ring.half),
                          _c(centers, np.float64).reshape(-1, 2), _c(semis, np.float64).reshape(-1, 2), _c(ct, np.float64),
-                         _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64))
+                         _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64),
+                         int(ring.nx), float(ring.lo[0]), float(ring.lo[1]), float(ring.cell),
+                         *((None, None, None, None, 0.0, 0.0) if on is None else _on_args(*on)))
+
+
+def _on_args(u, tol, xy, normal, cosmin, f0):
+    """The on-conic arguments of ``ring_many`` (:meth:`RingQuery.many_on_conic`)."""
+    return (_c(u, np.float64).reshape(-1, 6), _c(tol, np.float64).reshape(-1), _c(xy, np.float64).reshape(-1, 2),
+            _c(normal, np.float64).reshape(-1, 2), float(cosmin), float(f0))
 
 
 def convex_pairs(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray, tol: float) -> np.ndarray | None:

@@ -158,6 +158,7 @@ class RingQuery:
     def __init__(self, xy: np.ndarray, cell: float = 12.0):
         self.cell = float(cell)
         lo = xy.min(0) if len(xy) else np.zeros(2)
+        self.lo = lo
         ij = np.floor((xy - lo) / self.cell).astype(np.int64) if len(xy) else np.zeros((0, 2), np.int64)
         self.nx = int(ij[:, 0].max(initial=0)) + 1
         self.ny = int(ij[:, 1].max(initial=0)) + 1
@@ -200,6 +201,26 @@ class RingQuery:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         which = np.repeat(np.arange(len(got)), [g.size for g in got])
         return which, np.concatenate(got).astype(np.int64, copy=False)
+
+
+    def many_on_conic(self, centers: np.ndarray, semis: np.ndarray, angles: np.ndarray, tols: np.ndarray,
+                      u: np.ndarray, xy: np.ndarray, normal: np.ndarray, cosmin: float):
+        """The pairs of :meth:`many` whose point is also :func:`on_conic` of its
+        ellipse's conic ``u`` (E, 6) (within ``tols``, edge normals ``normal`` (M, 2) of the
+        grid's points ``xy`` within ``arccos(cosmin)``): one native call, no (ellipse,
+        candidate) arrays (:func:`geomfit.image._kernels.ring_many`), else
+        :meth:`many_on_conic_numpy`."""
+        t = np.broadcast_to(np.asarray(tols, dtype=float), (len(centers),))
+        fast = _kernels.ring_many(self, centers, semis, angles, t, on=(u, t, xy, normal, cosmin, F0))
+        if fast is not None:
+            return fast
+        return self.many_on_conic_numpy(centers, semis, angles, t, u, xy, normal, cosmin)
+
+    def many_on_conic_numpy(self, centers, semis, angles, tols, u, xy, normal, cosmin: float):
+        """:meth:`many_on_conic` by :meth:`many` and :func:`on_conic_at` (its reference)."""
+        which, idx = self.many(centers, semis, angles, tols)
+        good = on_conic_at(u, tols, which, idx, xy, normal, cosmin)
+        return which[good], idx[good]
 
 
 def valid_ellipse(u: np.ndarray, min_axis: float, max_axis: float):

@@ -225,8 +225,9 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
     ``min_arc_fraction`` of that arc qualifies (a straight edge touching the ellipse
     contributes nothing).  ``queries``: the ``(BoxQuery, RingQuery)`` of ``ep.xy`` (built
     here if not given).  All conics are tested in one batch: the ring query of every
-    ellipse (:meth:`~.conics.RingQuery.many`), one :func:`~.conics.on_conic_at` call on all
-    (conic, point) pairs, the arc fractions counted per (conic, arc)."""
+    ellipse with the :func:`~.conics.on_conic` test of its points
+    (:meth:`~.conics.RingQuery.many_on_conic`), the arc fractions counted per (conic,
+    arc)."""
     from ...models.conic import ConicType
 
     n_u = u.shape[0]
@@ -239,18 +240,18 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
         ell = finite & (kind == int(ConicType.ELLIPSE)) & np.isfinite(ang) & (np.min(s, -1) > 0)
     tol = np.asarray(tol, dtype=float)
     ke = np.flatnonzero(ell)
-    we, ie = ring.many(c[ke], s[ke], ang[ke], tol[ke])
+    # (the ring query's points on their conics, tested as they are found)
+    we, ie = ring.many_on_conic(c[ke], s[ke], ang[ke], tol[ke], u[ke], ep.xy, ep.normal, cosmin)
     which, idx = [ke[we]], [ie]
     for k in np.flatnonzero(finite & ~ell):  # (conics that are not ellipses: rare)
         near = box(c[k, 0], c[k, 1], s[k, 0] + tol[k] + 1)
+        near = near[on_conic_at(u, tol, np.full(near.size, k, dtype=np.int64), near, ep.xy, ep.normal, cosmin)]
         which.append(np.full(near.size, k, dtype=np.int64))
         idx.append(near)
     which, idx = np.concatenate(which), np.concatenate(idx)
     if which.size > 1 and (which[1:] < which[:-1]).any():  # (the ring query's are in order)
         srt = np.argsort(which, kind="stable")  # (by conic, points ascending within each)
         which, idx = which[srt], idx[srt]
-    good = on_conic_at(u, tol, which, idx, ep.xy, ep.normal, cosmin)
-    which, idx = which[good], idx[good]
     a = arc_of[idx]
     on_arc = a >= 0
     if on_arc.any():

@@ -20,7 +20,7 @@ import dataclasses
 
 import numpy as np
 
-from .conics import RingQuery, on_conic_at, perimeter, valid_ellipse
+from .conics import RingQuery, perimeter, valid_ellipse
 from .context import Scale
 from .evidence import bridge, bridge_args, polarity, support
 from .fits import check_groups, loc_noise, max_residual
@@ -263,10 +263,10 @@ def pair_pass(free, must, claimed, out, S: Scale) -> None:
     ks = np.flatnonzero(okv)
     extra = [np.zeros(0, dtype=np.int64)] * len(ks)
     if loose.size and ks.size:  # the loose points on each grown conic, all at once
-        which, near = RingQuery(ep.xy[loose]).many(cen[ks], semi[ks], ang[ks], np.full(ks.size, float(tol)))
+        lxy = ep.xy[loose]
+        which, near = RingQuery(lxy).many_on_conic(cen[ks], semi[ks], ang[ks], np.full(ks.size, float(tol)), uu[ks],
+                                                   lxy, ep.normal[loose], S.cosmin)
         box = loose[near]
-        good = on_conic_at(uu, float(tol), ks[which], box, ep.xy, ep.normal, S.cosmin)
-        which, box = which[good], box[good]
         bounds = np.searchsorted(which, np.arange(ks.size + 1))
         extra = [box[bounds[j]:bounds[j + 1]] for j in range(ks.size)]
     bargs = bridge_args(ep, p)
