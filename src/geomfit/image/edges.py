@@ -157,9 +157,9 @@ def edge_points(
     del rows  # (the image-sized arrays go as soon as they are used: peak memory)
     gy = _ndi.gaussian_filter1d(_ndi.gaussian_filter1d(g, sigma, 1, 0), sigma, 0, 1)
     empty = replace(empty, smooth=smooth)
-    mag = np.hypot(gx, gy)
-    kept = _kernels.nms_hysteresis(mag, gx, gy, low, high, border)
-    del mag, gx, gy
+    # (the magnitude np.hypot(gx, gy), natively only where the suppression reads it)
+    kept = _kernels.nms_hysteresis_grad(gx, gy, low, high, border)
+    del gx, gy
     if kept is None:
         return empty
     r, c, m0, nx, ny, mp, mm = kept
