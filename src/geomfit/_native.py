@@ -230,6 +230,29 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
 _DEFAULT_OPTS = (0, False, True, 0, 0)
 
 
+def fit_conic_prepared(model, x: np.ndarray, w: np.ndarray, method: str, tol: float = 1e-10,
+                       max_iter: int = 100) -> NativeConicFit:
+    """``fit_conic(x, method, weights=w, errors="nan", f0=model.f0)`` on the kernel for a
+    caller that made the arrays itself (the ellipse detector's padded batches): ``x`` a
+    float64 C-contiguous (P, N, 2) batch, ``w`` float64 C-contiguous (P, N) weights >= 0,
+    a native ``method``, default options, every core.  The same kernel call as
+    :func:`fit_conic_native` without the checks and copies of the façade (the arrays are
+    kept by the result: the caller must not change them)."""
+    bshape = x.shape[:-2]
+    npts = x.shape[-2]
+    p = math.prod(bshape)
+    xf = x.reshape(p * npts, 2)
+    wf = w.reshape(-1)
+    off = _offsets(p, npts)
+    f0 = float(model.f0)
+    rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
+        xf, off, wf, None, None, _METHOD_IDS[method], f0, tol, max_iter, *_DEFAULT_OPTS, method == "ml",
+        False, len(xf) <= EAGER_RESIDUAL_POINTS, 0,
+    )
+    return _result(method, model, n_not_ok, False, (rec, ints, resid, xhat, bshape, npts, x, wf, None),
+                   (xf, off, wf, None, f0, 0))
+
+
 def ellipse_check(res):
     """For :func:`geomfit.fit_ellipse`: where ``res`` is a native result in which every
     usable fit is a real ellipse, the ``ellipse_fallback`` mask (all False); else None."""

@@ -184,6 +184,24 @@ def test_selection_covariance_is_the_batch_rows(method):
     np.testing.assert_array_equal(sel.normalized_cov, geomfit.fit_conic(x, method, errors="nan").normalized_cov[3])
 
 
+@pytest.mark.parametrize("method", ["hyper_ls", "fns", "ml", "taubin"])
+def test_prepared_fit_is_the_facade_fit(method):
+    """fit_conic_prepared (the detector's padded batches straight on the kernel) gives the
+    façade's fit_conic(..., weights=w, errors="nan"): every field, bitwise."""
+    from geomfit.fit import _conic_model
+
+    rng = np.random.default_rng(8)
+    x = np.ascontiguousarray(arcs(30, n=40, sigma=0.5, seed=5))
+    w = (rng.random(x.shape[:-1]) < 0.8).astype(float)
+    w[3, 4:] = 0.0  # (a problem with too few points)
+    a = _native.fit_conic_prepared(_conic_model(600.0), x, w, method)
+    b = geomfit.fit_conic(x, method, weights=w, errors="nan")
+    for f in ("u", "residuals", "status", "sigma", "cost", "n_iter", "normalized_cov"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    np.testing.assert_array_equal(a.ellipse.semi_axes, b.ellipse.semi_axes)
+    np.testing.assert_array_equal(a[[2, 3]].ellipse_std, b[[2, 3]].ellipse_std)
+
+
 @pytest.fixture
 def isa_base():
     """The baseline kernel build for the test, then the best one again."""

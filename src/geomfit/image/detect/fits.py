@@ -55,9 +55,21 @@ def padded_numpy(groups: list[np.ndarray], xy: np.ndarray, max_points: int | Non
 
 
 def fit_batch(pts: np.ndarray, w: np.ndarray, method: str):
-    """One :func:`geomfit.fit_conic` call on a padded batch (failures as NaN + status)."""
-    from ... import fit_conic
+    """One :func:`geomfit.fit_conic` call on a padded batch (failures as NaN + status);
+    for the float64 arrays the detector makes, straight on the kernel
+    (:func:`geomfit._native.fit_conic_prepared`: the same call without the façade's
+    checks and copies, ~40 us a batch)."""
+    from ... import _native, fit_conic
+    from ...fit import _conic_model
 
+    model = _conic_model(F0)
+    if (_native.has_kernel(model, method, {}, None) and pts.dtype == np.float64 and w.dtype == np.float64
+            and pts.ndim == 3 and pts.shape[-1] == 2 and w.shape == pts.shape[:-1] and pts.flags.c_contiguous
+            and w.flags.c_contiguous and bool((w >= 0).all())):
+        try:
+            return _native.fit_conic_prepared(model, pts, w, method)
+        except ImportError:  # (no compiled core: the façade's NumPy path)
+            pass
     return fit_conic(pts, method=method, weights=w, errors="nan", f0=F0)
 
 
