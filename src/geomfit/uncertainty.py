@@ -75,6 +75,23 @@ def _parts(u: np.ndarray, f0: float):
     return q, f0 * np.stack([d, e], -1), f0 * f0 * f
 
 
+_UNIT_PARTS: dict = {}
+
+
+def _unit_parts(f0: float):
+    """``_parts(np.eye(6), f0)`` (read-only, cached per ``f0``: the same arrays)."""
+    key = float(f0)
+    got = _UNIT_PARTS.get(key)
+    if got is None:
+        got = _parts(np.eye(6), key)
+        for a in got:
+            a.flags.writeable = False
+        if len(_UNIT_PARTS) > 16:
+            _UNIT_PARTS.clear()
+        _UNIT_PARTS[key] = got
+    return got
+
+
 def ellipse_jacobian(u: np.ndarray, f0: float = 600.0) -> np.ndarray:
     """Jacobian ``d(cx, cy, a, b, theta) / du`` (..., 5, 6) of the geometric parameters.
 
@@ -105,8 +122,7 @@ def ellipse_jacobian(u: np.ndarray, f0: float = 600.0) -> np.ndarray:
     lam1 = 1.0 / semi[..., 0] ** 2
     lam2 = 1.0 / semi[..., 1] ** 2
     # derivatives of (Q, b, F~) with respect to each u_i, as (6, ...) stacks
-    eye6 = np.eye(6)
-    dq, db, dfv = _parts(eye6, f0)  # (6, 2, 2), (6, 2), (6,)
+    dq, db, dfv = _unit_parts(f0)  # (6, 2, 2), (6, 2), (6,)
     with np.errstate(all="ignore"):
         # dc = -Q^{-1} (dQ c + db)
         dqc = np.einsum("kij,...j->...ki", dq, cen)  # (..., 6, 2)

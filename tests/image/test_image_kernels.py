@@ -269,6 +269,12 @@ def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid,
         assert a[0].size == int(np.triu(d <= r, 1).sum())
 
 
+def test_ellipse_code_of_the_kernels_is_conictype_ellipse():
+    from geomfit.models.conic import ConicType
+
+    assert _kernels._ELLIPSE == int(ConicType.ELLIPSE)
+
+
 def test_conic_geometry_native_is_conic_to_ellipse():
     """Centres, semi-axes, angles and kinds of random conics (every kind), of ellipses of
     both signs, with NaN / inf entries, zeros and overflowing norms: bitwise those of

@@ -228,13 +228,16 @@ def ellipses_of(u: np.ndarray, f0: float):
     out = mod.conic_geometry(_c(u, np.float64), float(f0))
     if out is None:
         return None
-    from ..models.conic import ConicType, wrap_angle
+    from ..models.conic import wrap_angle
 
     kind, center, semi, y2, x2 = out
     with np.errstate(all="ignore"):
         angle = wrap_angle(0.5 * np.arctan2(y2, x2) + np.pi / 2)
-    angle = np.where(kind == int(ConicType.ELLIPSE), angle, np.nan)
+    angle = np.where(kind == _ELLIPSE, angle, np.nan)
     return center.reshape(-1, 2), semi.reshape(-1, 2), angle, kind
+
+
+_ELLIPSE = 0  # (ConicType.ELLIPSE, checked in tests/image/test_image_kernels.py)
 
 
 def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, tol: float, cosmin: float,
