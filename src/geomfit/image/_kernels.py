@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "nms_hysteresis_grad", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "nms_hysteresis_grad", "edge_chains", "split_arcs", "padded", "padded_flat", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -195,10 +195,19 @@ def padded(groups: list, xy: np.ndarray, max_points: int | None):
     if mod is None or not groups:
         return None
     sizes = np.array([g.size for g in groups], dtype=np.int64)
+    return padded_flat(np.concatenate(groups), sizes, xy, max_points)
+
+
+def padded_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None):
+    """:func:`padded` of the groups given as their indices one after the other ``flat``
+    and their ``sizes`` (G,) (None when the kernel is off or there are no groups)."""
+    mod = native()
+    if mod is None or not sizes.size:
+        return None
+    sizes = _c(sizes, np.int64)
     mp = -1 if max_points is None else int(max_points)
     n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
     lmax = max(int(n_sel.max(initial=0)), 5)
-    flat = np.concatenate(groups).astype(np.int64, copy=False)
     return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)
 
 

@@ -433,17 +433,32 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     A, p, ep = S.arcs, S.p, S.ep
     sx, tol = A.sx, p.tol
     index, m = A.arcs.index, p.pair_fit_points
-    strided = {int(q): _strided(index[q], m) for q in np.unique(np.concatenate([a, b]))}
-    groups = [np.concatenate([strided[q1], strided[q2]]) for q1, q2 in zip(a.tolist(), b.tolist())]
+    # the pairs' groups (each arc strided to m points, the two arcs one after the other) as
+    # one flat index array: no list of per-pair arrays
+    uq = np.unique(np.concatenate([a, b]))
+    parts = [_strided(index[q], m) for q in uq.tolist()]
+    slen = np.array([g.size for g in parts], dtype=np.int64)
+    soff = np.cumsum(slen) - slen
+    ia, ib = np.searchsorted(uq, a), np.searchsorted(uq, b)
+    p_start = np.stack([soff[ia], soff[ib]], 1).reshape(-1)
+    p_len = np.stack([slen[ia], slen[ib]], 1).reshape(-1)
+    at = np.repeat(p_start - (np.cumsum(p_len) - p_len), p_len) + np.arange(int(p_len.sum()))
+    flat = np.concatenate(parts)[at] if parts else np.zeros(0, dtype=np.int64)
+    sizes = slen[ia] + slen[ib]
     pooled = np.sqrt((A.ss[a] + A.ss[b]) / (A.n[a] + A.n[b]))
-    pts, wts = padded(groups, ep.xy)
+    fast = _kernels.padded_flat(flat, sizes, ep.xy, None)
+    groups = None
+    if fast is None or ep.grad_noise > 0:  # (the groups themselves: the NumPy padding, loc_noise)
+        ends = np.cumsum(sizes).tolist()
+        groups = [flat[e - n:e] for e, n in zip(ends, sizes.tolist())]
+    pts, wts = fast if fast is not None else padded(groups, ep.xy)
     fit = fit_batch(pts, wts, "hyper_ls")
     up = np.where(np.isfinite(fit.u), fit.u, 0.0)
     res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
     r = fit_rms(fit, wts)
     with np.errstate(invalid="ignore"):
         within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
-    limit = merge_limit(pooled, loc_noise(groups, ep, p), p)
+    limit = merge_limit(pooled, loc_noise(groups, ep, p) if groups is not None else np.zeros(a.size), p)
     oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
     okp = oke & fit.ok & (r <= limit) & (within >= p.group_within)
     # the two arcs must lie apart on the ellipse (neighbouring arcs are grown anyway)
