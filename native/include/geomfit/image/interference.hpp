@@ -5,7 +5,8 @@
 // NumPy code); their Sampson distances are those of conics.conic_terms (the same
 // operations in the same order); the foreign ones go into a grid of cells a little wider
 // than r, so that every foreign point within r of a query lies in the 3 x 3 cells around
-// it.  Finite points and 0 < r < inf only (the caller checks).
+// it (every pair tested where the box spans more than 1e12 cells).  Finite points and
+// 0 < r < inf only (the caller checks).
 #pragma once
 
 #include <algorithm>
@@ -43,6 +44,13 @@ inline void interfered(const double* u, const double* pts, std::int64_t k, const
   }
   if (fx.empty()) return;
   const double cs = r * (1 + 1e-9);
+  if (!((hix - lox) / cs < 1e12 && (hiy - loy) / cs < 1e12)) {  // (too many cells for int64 ids: every pair)
+    for (std::int64_t i = 0; i < k; ++i) {
+      const double x = pts[2 * i], y = pts[2 * i + 1];
+      for (std::size_t j = 0; j < fx.size() && !out[i]; ++j) out[i] = std::hypot(x - fx[j], y - fy[j]) <= r;
+    }
+    return;
+  }
   struct Cell {
     std::int64_t cx, cy, i;
   };
