@@ -627,6 +627,26 @@ def test_ring_query_on_conic_checks_its_input():
                          np.zeros((30, 2)), 0.5)
 
 
+def test_split_arcs_turnings_are_the_chains_turnings():
+    """The chains' turnings that split_arcs hands to keep_small_loops are _turning's."""
+    from geomfit.image.detect import DetectorParams
+    from geomfit.image.detect.arcs import _turning, split_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.pipeline import resolved
+
+    n = 0
+    for img in _images()[:5]:
+        p = resolved(DetectorParams(), img.shape)
+        for noise in (None, "auto"):
+            ep = edge_points(img, 1.5, 0.008, 0.02, noise=noise)
+            pieces = [c for c in find_chains(ep, p).pieces if c.size >= p.min_arc_points]
+            got = split_arcs(ep, pieces, min_points=p.min_arc_points).chain_turning
+            assert set(got) == {id(c) for c in pieces}
+            assert all(got[id(c)] == _turning(ep, c) for c in pieces)
+            n += len(pieces)
+    assert n > 50
+
+
 def test_large_image():
     """A 1500 x 2000 image with a large ellipse and noise: the same edge points and chains."""
     from geomfit.image.synthetic import Shape, render

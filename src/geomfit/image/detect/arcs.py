@@ -17,7 +17,7 @@ and :class:`ArcSet` (the arcs with what the later stages read of them).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -41,6 +41,9 @@ class Arcs:
     index: list[np.ndarray]
     turning: np.ndarray
     length: np.ndarray
+    #: (split_arcs: the total turning of each chain it was given, ``id(chain)`` -> radians,
+    #: before any smoothing: :func:`_turning`'s value, for :func:`keep_small_loops`)
+    chain_turning: dict | None = field(default=None, repr=False, compare=False)
 
 
 def _split_one(phi: np.ndarray, s: np.ndarray, min_radius: float, max_reversal: float,
@@ -136,7 +139,9 @@ def split_arcs(
         rev[big] = np.maximum(max_reversal, reversal_nsig * phi_factor * sphi[big])
     smooth = ~np.isnan(rev) & (phi_smooth > 0)
     out, turn, length = [], [], []
-    profiles = _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth, phi_smooth)
+    chain_turning: dict = {}
+    profiles = _chain_profiles(ep, chains, min_radius, max_reversal, window, rev, smooth, phi_smooth,
+                               turnings=chain_turning)
     cut = _kernels.split_arcs([pr for pr in profiles if not pr[3]], min_radius, max_reversal, window,
                               min_points)  # (None: _split_one per chain)
     k_cut = 0
@@ -152,7 +157,8 @@ def split_arcs(
             out.append(ch[a:b])
             turn.append(abs(phi[b - 1] - phi[a]))
             length.append(s[b - 1] - s[a])
-    return Arcs(index=out, turning=np.asarray(turn, dtype=float), length=np.asarray(length, dtype=float))
+    return Arcs(index=out, turning=np.asarray(turn, dtype=float), length=np.asarray(length, dtype=float),
+                chain_turning=chain_turning)
 
 
 def group_medians(values: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
@@ -174,14 +180,16 @@ def group_medians(values: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
 
 
 def _chain_profiles(ep: EdgePoints, chains: list[np.ndarray], min_radius: float, max_reversal: float,
-                    window: int, rev: np.ndarray, smooth: np.ndarray, phi_smooth: float):
+                    window: int, rev: np.ndarray, smooth: np.ndarray, phi_smooth: float,
+                    turnings: dict | None = None):
     """Per chain (in order): the chain, its unwrapped normal angle ``phi`` (smoothed by a
     Gaussian of ``phi_smooth`` points where ``smooth``), arclength ``s``, whether
     :func:`_split_one` would keep it whole (no corner, no reversal beyond its limit
     ``rev``, nan: ``max_reversal``, no more than a full turn), and ``rev``.  Computed on
     padded batches of chains of similar length (each row as the 1-D computation: the same
     values; the padding repeats the last point, as the filter's ``nearest`` border does),
-    so that only the chains to be cut go through the Python loop of :func:`_split_one`."""
+    so that only the chains to be cut go through the Python loop of :func:`_split_one`.
+    ``turnings`` (a dict) receives each chain's :func:`_turning` by ``id(chain)``."""
     n_c = len(chains)
     sizes = np.array([c.size for c in chains], dtype=np.int64)
     res: list = [None] * n_c
@@ -200,6 +208,10 @@ def _chain_profiles(ep: EdgePoints, chains: list[np.ndarray], min_radius: float,
         idx = flat[start[:, None] + col]
         nrm = ep.normal[idx]
         phi = np.unwrap(np.arctan2(nrm[..., 1], nrm[..., 0]), axis=1)
+        if turnings is not None:  # (each chain's _turning, before the smoothing)
+            turn = np.abs(phi[np.arange(rows.size), n - 1] - phi[:, 0]).tolist()
+            for j, r in enumerate(rows.tolist()):
+                turnings[id(chains[r])] = turn[j]
         sm = smooth[rows]
         if sm.any():
             phi[sm] = _ndi.gaussian_filter1d(phi[sm], phi_smooth, axis=1)
@@ -286,7 +298,10 @@ def keep_small_loops(ep: EdgePoints, arcs: Arcs, chains: list[np.ndarray], p: De
         return arcs
     short = [c for c in chains if p.loop_points // 2 <= c.size <= p.loop_max_points]
     long_ = [c for c in short if c.size >= p.loop_points]
-    cand = list(zip(long_, _turnings(ep, long_)))
+    known = arcs.chain_turning or {}  # (the turnings split_arcs measured: the same values)
+    todo = [c for c in long_ if id(c) not in known]
+    more = dict(zip(map(id, todo), _turnings(ep, todo))) if todo else {}
+    cand = [(c, known[id(c)] if id(c) in known else more[id(c)]) for c in long_]
     # a loop cut in two (junction pixels cut out at both tips, whose normals turn too fast
     # to join the ends): two chains whose ends meet pairwise within join_gap px
     if len(short) >= 2:
