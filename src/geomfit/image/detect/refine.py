@@ -77,11 +77,18 @@ def fit_hypotheses(member: np.ndarray, u: np.ndarray, S: Scale):
     good0 = fit0.ok & valid_conic(fit0.u, min_axis, max_axis) & (rms0 <= limit)
     u = np.where(good0[:, None], fit0.u, u)
     if p.gather_unbiased and not good0.all():  # ... or on the points moved by the curvature bias
-        fitc = fit_batch(unbiased(pts, fit0.u, np.hypot(edge_sigma, ep.blur)), wts, "hyper_ls")
-        rmsc = fit_rms(fitc, wts)
-        rescued = ~good0 & fitc.ok & valid_conic(fitc.u, min_axis, max_axis) & (rmsc <= limit)
-        u = np.where(rescued[:, None], fitc.u, u)
-        rms0 = np.where(rescued, rmsc, rms0)
+        # (the rows that failed only: each row's shift, fit and RMS are its own)
+        bad0 = np.flatnonzero(~good0)
+        wb = wts[bad0]
+        fitc = fit_batch(unbiased(pts[bad0], np.asarray(fit0.u)[bad0], np.hypot(edge_sigma, ep.blur)), wb, "hyper_ls")
+        rmsc = fit_rms(fitc, wb)
+        ok_c = fitc.ok & valid_conic(fitc.u, min_axis, max_axis) & (rmsc <= limit[bad0])
+        rescued = np.zeros_like(good0)
+        rescued[bad0] = ok_c
+        u = u.copy()
+        u[bad0[ok_c]] = np.asarray(fitc.u)[ok_c]
+        rms0 = np.asarray(rms0, dtype=float).copy()
+        rms0[bad0[ok_c]] = rmsc[ok_c]
         good0 |= rescued
     # only ellipses with a chance of enough support go on to the final fit
     okv, cen, semi, ang = valid_ellipse(u, min_axis, max_axis)
