@@ -237,8 +237,9 @@ def fit_conic_prepared(model, x: np.ndarray, w: np.ndarray, method: str, tol: fl
     float64 C-contiguous (P, N, 2) batch, ``w`` float64 C-contiguous (P, N) weights >= 0,
     a native ``method``, default options, every core.  The same kernel call as
     :func:`fit_conic_native` without the checks and copies of the façade (the arrays are
-    kept by the result: the caller must not change them), the residuals kept at any batch
-    size (the detector reads them all: a big batch does not compute them twice)."""
+    kept by the result: the caller must not change them); a batch of more than
+    ``EAGER_RESIDUAL_POINTS`` points gets its residuals on first access, as there (the
+    peak memory of large images)."""
     bshape = x.shape[:-2]
     npts = x.shape[-2]
     p = math.prod(bshape)
@@ -248,7 +249,7 @@ def fit_conic_prepared(model, x: np.ndarray, w: np.ndarray, method: str, tol: fl
     f0 = float(model.f0)
     rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
         xf, off, wf, None, None, _METHOD_IDS[method], f0, tol, max_iter, *_DEFAULT_OPTS, method == "ml",
-        False, True, 0,
+        False, len(xf) <= EAGER_RESIDUAL_POINTS, 0,
     )
     return _result(method, model, n_not_ok, False, (rec, ints, resid, xhat, bshape, npts, x, wf, None),
                    (xf, off, wf, None, f0, 0))
