@@ -390,7 +390,7 @@ def measure_arcs(ep: EdgePoints, arcs: Arcs, p: DetectorParams) -> ArcSet:
     pts, wts = padded(arcs.index, ep.xy, max_points=p.arc_fit_points)
     fit = fit_batch(pts, wts, "hyper_ls")
     res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
-    r = rms(np.where(np.isfinite(res), res, 0.0), wts)
+    r = fit_rms(fit, wts)
     wts2 = wts * (np.abs(res) <= np.maximum(p.arc_trim_nsig * r, p.arc_trim_floor)[:, None])
     fit = fit_batch(pts, wts2, "hyper_ls")
     u = np.where(np.isfinite(fit.u), fit.u, np.nan)

@@ -76,13 +76,20 @@ def fit_batch(pts: np.ndarray, w: np.ndarray, method: str):
 def rms(res: np.ndarray, w: np.ndarray) -> np.ndarray:
     """(G,) weighted RMS of padded residuals (G, L)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        r = np.where(w > 0, res, 0.0)
+        return _rms_of(np.where(w > 0, res, 0.0), w)
+
+
+def _rms_of(r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
         return np.sqrt(np.sum(w * r * r, -1) / np.maximum(np.sum(w, -1), 1))
 
 
 def fit_rms(fit, w: np.ndarray) -> np.ndarray:
-    """RMS residual of a batch fit (non-finite residuals count as 0)."""
-    return rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), w)
+    """RMS residual of a batch fit (non-finite residuals count as 0): :func:`rms` of them,
+    both masks in one pass."""
+    res = fit.residuals
+    with np.errstate(invalid="ignore"):
+        return _rms_of(np.where((w > 0) & np.isfinite(res), res, 0.0), w)
 
 
 def line_rms(pts: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -184,7 +191,7 @@ def check_groups(groups, pooled, ep, p, min_axis, max_axis, want_ratio=False):
     u = fit.u
     okv = valid_conic(u, min_axis, max_axis)
     res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
-    r = rms(np.where(np.isfinite(res), res, 0.0), wts)
+    r = fit_rms(fit, wts)
     with np.errstate(invalid="ignore"):
         within = np.sum((np.abs(res) <= p.tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
     limit = merge_limit(pooled, loc, p)
