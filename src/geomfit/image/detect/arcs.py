@@ -389,9 +389,9 @@ def measure_arcs(ep: EdgePoints, arcs: Arcs, p: DetectorParams) -> ArcSet:
     noise level (a straight line's where the conic fit is degenerate)."""
     pts, wts = padded(arcs.index, ep.xy, max_points=p.arc_fit_points)
     fit = fit_batch(pts, wts, "hyper_ls")
-    res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
     r = fit_rms(fit, wts)
-    wts2 = wts * (np.abs(res) <= np.maximum(p.arc_trim_nsig * r, p.arc_trim_floor)[:, None])
+    with np.errstate(invalid="ignore"):  # (a non-finite residual is an outlier)
+        wts2 = wts * (np.abs(fit.residuals) <= np.maximum(p.arc_trim_nsig * r, p.arc_trim_floor)[:, None])
     fit = fit_batch(pts, wts2, "hyper_ls")
     u = np.where(np.isfinite(fit.u), fit.u, np.nan)
     r = fit_rms(fit, wts2)

@@ -190,10 +190,9 @@ def check_groups(groups, pooled, ep, p, min_axis, max_axis, want_ratio=False):
     fit = fit_batch(pts, wts, "hyper_ls")
     u = fit.u
     okv = valid_conic(u, min_axis, max_axis)
-    res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
     r = fit_rms(fit, wts)
-    with np.errstate(invalid="ignore"):
-        within = np.sum((np.abs(res) <= p.tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
+    with np.errstate(invalid="ignore"):  # (a non-finite residual is not within tol)
+        within = np.sum((np.abs(fit.residuals) <= p.tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
     limit = merge_limit(pooled, loc, p)
     okv &= (r <= limit) & (within >= p.group_within)
     if want_ratio:

@@ -454,10 +454,9 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     pts, wts = fast if fast is not None else padded(groups, ep.xy)
     fit = fit_batch(pts, wts, "hyper_ls")
     up = np.where(np.isfinite(fit.u), fit.u, 0.0)
-    res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
     r = fit_rms(fit, wts)
-    with np.errstate(invalid="ignore"):
-        within = np.sum((np.abs(res) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
+    with np.errstate(invalid="ignore"):  # (a non-finite residual is not within tol)
+        within = np.sum((np.abs(fit.residuals) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
     limit = merge_limit(pooled, loc_noise(groups, ep, p) if groups is not None else np.zeros(a.size), p)
     oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
     okp = oke & fit.ok & (r <= limit) & (within >= p.group_within)
