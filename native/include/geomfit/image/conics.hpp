@@ -52,6 +52,19 @@ inline void on_conic_at(const double* u, const double* tol, const std::int64_t* 
   }
 }
 
+// Whether a radius r = hypot(x, y) can pass `r - slack <= r_hi && r + slack >= r_lo`:
+// false only where x^2 + y^2 puts it surely outside (margins of 1e-9, far above the
+// few ulps by which x^2 + y^2 and hypot differ from the exact values), so that the
+// callers compute hypot and make the exact test only for the others: the same decisions
+// as the exact test alone.
+inline bool radius_may_pass(double x, double y, double slack, double r_lo, double r_hi) {
+  const double r2 = x * x + y * y;
+  const double hi = (r_hi + slack) * (1 + 1e-9);
+  if (r2 > hi * hi) return false;
+  const double lo = (r_lo - slack) * (1 - 1e-9);
+  return !(lo > 0 && r2 < lo * lo);
+}
+
 // The per-conic and per-arc data of the agreement test
 // (geomfit.image.detect.hypotheses.agreement_near), each computed by the NumPy code.
 struct ConicSide {
@@ -77,8 +90,10 @@ inline void agreement_near(const ConicSide& C, std::int64_t s, const ArcSide& A,
       if (C.ell[i]) {
         const double dx = A.m[2 * j] - cx, dy = A.m[2 * j + 1] - cy;
         const double ct = C.ca[i], st = C.sa[i];
-        const double r = std::hypot((ct * dx + st * dy) / C.ea[i], (ct * dy - st * dx) / C.ec[i]);
+        const double rx = (ct * dx + st * dy) / C.ea[i], ry = (ct * dy - st * dx) / C.ec[i];
         const double slack = A.rho[j] / C.bs[i];
+        if (!radius_may_pass(rx, ry, slack, C.r_lo[i], C.r_hi[i])) continue;
+        const double r = std::hypot(rx, ry);
         if (!(r - slack <= C.r_hi[i] && r + slack >= C.r_lo[i])) continue;
       }
       std::int64_t hits = 0;

@@ -128,7 +128,9 @@ inline void ring_many(const RingGrid& g, std::int64_t ne, const double* center, 
     got.clear();
     auto test = [&](std::int64_t j) {
       const double dx = g.cx[j] - x0, dy = g.cy[j] - y0;
-      const double r = std::hypot((ct[k] * dx + st[k] * dy) / a, (ct[k] * dy - st[k] * dx) / c);
+      const double rx = (ct[k] * dx + st[k] * dy) / a, ry = (ct[k] * dy - st[k] * dx) / c;
+      if (!radius_may_pass(rx, ry, slack, r_lo, r_hi)) return;  // (surely outside: no hypot)
+      const double r = std::hypot(rx, ry);
       if (!(r - slack <= r_hi && r + slack >= r_lo)) return;
       const std::int64_t cell = g.cells[j];
       if (!on) {
