@@ -20,6 +20,7 @@
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
 #include "geomfit/image/fits.hpp"
+#include "geomfit/image/interference.hpp"
 #include "geomfit/image/neighbours.hpp"
 #include "geomfit/image/pairs.hpp"
 
@@ -52,6 +53,22 @@ nb::tuple edge_nms(Img mag, Img gx, Img gy, double low, double high, std::int64_
     nb::gil_scoped_release release;
     e = geomfit::image::nms_hysteresis(mag.data(), gx.data(), gy.data(), static_cast<std::int64_t>(h),
                                        static_cast<std::int64_t>(w), low, high, border);
+  }
+  return nb::make_tuple(to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
+                        to_numpy(e.mp), to_numpy(e.mm));
+}
+
+// edge_nms_grad: edge_nms from the gradient (gx, gy) (H, W) alone, the magnitude
+// hypot(gx, gy) computed only where it is read
+nb::tuple edge_nms_grad(Img gx, Img gy, double low, double high, std::int64_t border) {
+  const std::size_t h = gx.shape(0), w = gx.shape(1);
+  if (gy.shape(0) != h || gy.shape(1) != w) throw std::invalid_argument("gx and gy must have the same shape");
+  if (border < 1) throw std::invalid_argument("border must be >= 1");
+  geomfit::image::EdgePixels e;
+  {
+    nb::gil_scoped_release release;
+    e = geomfit::image::nms_hysteresis_grad(gx.data(), gy.data(), static_cast<std::int64_t>(h),
+                                            static_cast<std::int64_t>(w), low, high, border);
   }
   return nb::make_tuple(to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
                         to_numpy(e.mp), to_numpy(e.mm));
@@ -107,6 +124,51 @@ nb::ndarray<nb::numpy, bool> on_conic(S2 u, S1 px, S1 py, S1 nx, S1 ny, std::int
                              out);
   }
   return nb::ndarray<nb::numpy, bool>(out, {static_cast<std::size_t>(k), p}, owner);
+}
+
+// on_conic_at: u (G, 6) conics, tol (G,), (conic, point) index pairs which, idx (K,),
+// the points xy and their normals (M, 2) -> bool (K,): on_conic of each pair
+nb::ndarray<nb::numpy, bool> on_conic_at(D2 u, D1 tol, I1 which, I1 idx, D2 xy, D2 normal, double cosmin,
+                                         double f0) {
+  const std::size_t g = u.shape(0), k = which.shape(0), m = xy.shape(0);
+  if (u.shape(1) != 6 || tol.shape(0) != g) throw std::invalid_argument("u must be (G, 6) and tol (G,)");
+  if (xy.shape(1) != 2 || normal.shape(0) != m || normal.shape(1) != 2)
+    throw std::invalid_argument("xy and normal must be (M, 2)");
+  if (idx.shape(0) != k) throw std::invalid_argument("which and idx must have the same length");
+  const std::int64_t* pw = which.data();
+  const std::int64_t* pi = idx.data();
+  const std::int64_t ng = static_cast<std::int64_t>(g), nm = static_cast<std::int64_t>(m);
+  for (std::size_t q = 0; q < k; ++q)
+    if (pw[q] < 0 || pw[q] >= ng || pi[q] < 0 || pi[q] >= nm) throw std::invalid_argument("index out of range");
+  bool* out = new bool[k > 0 ? k : 1];
+  nb::capsule owner(out, [](void* q) noexcept { delete[] static_cast<bool*>(q); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::on_conic_at(u.data(), tol.data(), pw, pi, static_cast<std::int64_t>(k), xy.data(), normal.data(),
+                                cosmin, f0, out);
+  }
+  return nb::ndarray<nb::numpy, bool>(out, {k}, owner);
+}
+
+// interfered: the conic u (6,), the ellipse's points pts (K, 2), the edge points xy (M, 2),
+// the radius and foreign_dist -> bool (K,), or None for non-finite points or radius (the
+// caller runs the NumPy code)
+nb::object interfered(D1 u, D2 pts, D2 xy, double r, double foreign_dist, double f0) {
+  if (u.shape(0) != 6 || pts.shape(1) != 2 || xy.shape(1) != 2)
+    throw std::invalid_argument("u must be (6,), pts and xy (N, 2)");
+  const std::size_t k = pts.shape(0);
+  const double* q = pts.data();
+  if (std::isinf(r)) return nb::none();
+  for (std::size_t i = 0; i < 2 * k; ++i)
+    if (!std::isfinite(q[i])) return nb::none();
+  bool* out = new bool[k > 0 ? k : 1];
+  nb::capsule owner(out, [](void* v) noexcept { delete[] static_cast<bool*>(v); });
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::interfered(u.data(), q, static_cast<std::int64_t>(k), xy.data(),
+                               static_cast<std::int64_t>(xy.shape(0)), r, foreign_dist, f0, out);
+  }
+  return nb::cast(nb::ndarray<nb::numpy, bool>(out, {k}, owner));
 }
 
 // convex_pairs: x (S, K, 2) arc samples, nin (S, K - 2, 2) inner normals, pair indices
@@ -313,9 +375,13 @@ nb::object diff_medians(Img g) {
 
 // ring_many: the grid of a RingQuery (cells' centres cx, cy, cell ids, start, order, the
 // half-diagonal) and E ellipses (centres (E, 2), semi-axes (E, 2), cos, sin of their
-// angles, tolerances) -> (which, idx)
+// angles, tolerances), and the grid's columns nx, origin and cell side (nx <= 0: each
+// query scans every cell); with u (E, 6), on_tol (E,) and the grid's points xy and their
+// normals (M, 2), only the points on_conic of each ellipse's conic -> (which, idx)
 nb::tuple ring_many(D1 cx, D1 cy, I1 cells, I1 start, I1 order, double half, D2 center, D2 semi, D1 ct, D1 st,
-                    D1 tol) {
+                    D1 tol, std::int64_t nx, double lox, double loy, double cell, std::optional<D2> u,
+                    std::optional<D1> on_tol, std::optional<D2> xy, std::optional<D2> normal, double cosmin,
+                    double f0) {
   const std::size_t nc = cells.shape(0), ne = center.shape(0);
   if (cx.shape(0) != nc || cy.shape(0) != nc) throw std::invalid_argument("cx, cy, cells: one per cell");
   if (center.shape(1) != 2 || semi.shape(0) != ne || semi.shape(1) != 2 || ct.shape(0) != ne ||
@@ -330,12 +396,36 @@ nb::tuple ring_many(D1 cx, D1 cy, I1 cells, I1 start, I1 order, double half, D2 
   }
   for (std::int64_t q = 0; q < no; ++q)
     if (order.data()[q] < 0) throw std::invalid_argument("bad grid");
-  geomfit::image::RingGrid g{cx.data(), cy.data(), cells.data(), st_, order.data(), static_cast<std::int64_t>(nc), half};
+  // (the dense map of cell ids: where the grid is nx columns of whole rows)
+  std::vector<std::int64_t> dense;
+  const std::int64_t n_total = ns - 1;
+  const bool gridded = nx > 0 && n_total > 0 && n_total % nx == 0 && std::isfinite(lox) && std::isfinite(loy) &&
+                       cell > 0 && std::isfinite(cell);
+  if (gridded) {
+    dense.assign(static_cast<std::size_t>(n_total), -1);
+    for (std::size_t j = 0; j < nc; ++j) dense[static_cast<std::size_t>(cells.data()[j])] = static_cast<std::int64_t>(j);
+  }
+  geomfit::image::RingGrid g{cx.data(), cy.data(), cells.data(), st_, order.data(), static_cast<std::int64_t>(nc), half,
+                             gridded ? nx : 0, gridded ? n_total / nx : 0, lox, loy, cell,
+                             gridded ? dense.data() : nullptr};
+  geomfit::image::OnConicFilter on{};
+  const bool filter = u.has_value();
+  if (filter) {
+    if (!on_tol || !xy || !normal) throw std::invalid_argument("the on-conic test needs u, on_tol, xy and normal");
+    if (u->shape(0) != ne || u->shape(1) != 6 || on_tol->shape(0) != ne)
+      throw std::invalid_argument("u must be (E, 6) and on_tol (E,)");
+    if (xy->shape(1) != 2 || normal->shape(0) != xy->shape(0) || normal->shape(1) != 2)
+      throw std::invalid_argument("xy and normal must be (M, 2)");
+    const std::int64_t m = static_cast<std::int64_t>(xy->shape(0));
+    for (std::int64_t q = 0; q < no; ++q)
+      if (order.data()[q] >= m) throw std::invalid_argument("the grid's points are not those of xy");
+    on = {u->data(), on_tol->data(), xy->data(), normal->data(), cosmin, f0};
+  }
   std::vector<std::int64_t> which, idx;
   {
     nb::gil_scoped_release release;
     geomfit::image::ring_many(g, static_cast<std::int64_t>(ne), center.data(), semi.data(), ct.data(), st.data(),
-                              tol.data(), which, idx);
+                              tol.data(), which, idx, filter ? &on : nullptr);
   }
   return nb::make_tuple(to_numpy(which), to_numpy(idx));
 }
@@ -346,6 +436,8 @@ void bind_image(nb::module_& m) {
   m.def("edge_nms", &edge_nms, nb::arg("mag"), nb::arg("gx"), nb::arg("gy"), nb::arg("low"),
         nb::arg("high"), nb::arg("border"),
         "non-maximum suppression and hysteresis of the edge detector (geomfit.image.edges)");
+  m.def("edge_nms_grad", &edge_nms_grad, nb::arg("gx"), nb::arg("gy"), nb::arg("low"), nb::arg("high"),
+        nb::arg("border"), "edge_nms from the gradient alone (its magnitude computed where it is read)");
   m.def("edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
         nb::arg("cosmax"), nb::arg("min_length"),
         "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");
@@ -369,13 +461,22 @@ void bind_image(nb::module_& m) {
         "the medians of the noise estimate (geomfit.image.edges.noise_level)");
   m.def("ring_many", &ring_many, nb::arg("cx"), nb::arg("cy"), nb::arg("cells"), nb::arg("start"),
         nb::arg("order"), nb::arg("half"), nb::arg("center"), nb::arg("semi"), nb::arg("ct"), nb::arg("st"),
-        nb::arg("tol"), "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many)");
+        nb::arg("tol"), nb::arg("nx"), nb::arg("lox"), nb::arg("loy"), nb::arg("cell"), nb::arg("u").none(),
+        nb::arg("on_tol").none(), nb::arg("xy").none(), nb::arg("normal").none(), nb::arg("cosmin"), nb::arg("f0"),
+        "the points near each ellipse's ring (geomfit.image.detect.conics.RingQuery.many), optionally only those "
+        "on its conic (RingQuery.many_on_conic)");
   m.def("bridge", &bridge, nb::arg("cx"), nb::arg("cy"), nb::arg("a"), nb::arg("b"), nb::arg("angle"),
         nb::arg("nbins"), nb::arg("pa"), nb::arg("pb"), nb::arg("pts"), nb::arg("h"), nb::arg("w"),
         nb::arg("smooth").none(), nb::arg("sigma"), nb::arg("settings"), nb::arg("need"),
         "the bridge test of an arc pair's ellipse (geomfit.image.detect.evidence.bridge)");
   m.def("convex_pairs", &convex_pairs, nb::arg("x"), nb::arg("nin"), nb::arg("ii"), nb::arg("jj"), nb::arg("tol"),
         "the convexity test of arc pairs (geomfit.image.detect.hypotheses.convex_pairs)");
+  m.def("interfered", &interfered, nb::arg("u"), nb::arg("pts"), nb::arg("xy"), nb::arg("r"),
+        nb::arg("foreign_dist"), nb::arg("f0"),
+        "points of an ellipse with a foreign edge point near (geomfit.image.detect.evidence.interfered)");
+  m.def("on_conic_at", &on_conic_at, nb::arg("u"), nb::arg("tol"), nb::arg("which"), nb::arg("idx"), nb::arg("xy"),
+        nb::arg("normal"), nb::arg("cosmin"), nb::arg("f0"),
+        "(conic, point) index pairs against conics (geomfit.image.detect.conics.on_conic_at)");
   m.def("on_conic", &on_conic, nb::arg("u"), nb::arg("px"), nb::arg("py"), nb::arg("nx"), nb::arg("ny"),
         nb::arg("k"), nb::arg("sr"), nb::arg("sc"), nb::arg("tol"), nb::arg("cosmin"), nb::arg("f0"),
         "points against conics: Sampson distance and normal angle (geomfit.image.detect.conics.on_conic)");

@@ -230,6 +230,31 @@ def fit_conic_native(model, data, method, *, weights, cov, tol, max_iter, u0, op
 _DEFAULT_OPTS = (0, False, True, 0, 0)
 
 
+def fit_conic_prepared(model, x: np.ndarray, w: np.ndarray, method: str, tol: float = 1e-10,
+                       max_iter: int = 100) -> NativeConicFit:
+    """``fit_conic(x, method, weights=w, errors="nan", f0=model.f0)`` on the kernel for a
+    caller that made the arrays itself (the ellipse detector's padded batches): ``x`` a
+    float64 C-contiguous (P, N, 2) batch, ``w`` float64 C-contiguous (P, N) weights >= 0,
+    a native ``method``, default options, every core.  The same kernel call as
+    :func:`fit_conic_native` without the checks and copies of the façade (the arrays are
+    kept by the result: the caller must not change them); a batch of more than
+    ``EAGER_RESIDUAL_POINTS`` points gets its residuals on first access, as there (the
+    peak memory of large images)."""
+    bshape = x.shape[:-2]
+    npts = x.shape[-2]
+    p = math.prod(bshape)
+    xf = x.reshape(p * npts, 2)
+    wf = w.reshape(-1)
+    off = _offsets(p, npts)
+    f0 = float(model.f0)
+    rec, ints, resid, xhat, n_not_ok = (_core or core()).fit_conic(
+        xf, off, wf, None, None, _METHOD_IDS[method], f0, tol, max_iter, *_DEFAULT_OPTS, method == "ml",
+        False, len(xf) <= EAGER_RESIDUAL_POINTS, 0,
+    )
+    return _result(method, model, n_not_ok, False, (rec, ints, resid, xhat, bshape, npts, x, wf, None),
+                   (xf, off, wf, None, f0, 0))
+
+
 def ellipse_check(res):
     """For :func:`geomfit.fit_ellipse`: where ``res`` is a native result in which every
     usable fit is a real ellipse, the ``ellipse_fallback`` mask (all False); else None."""
@@ -320,8 +345,21 @@ class NativeConicFit(ConicFit):
 
     def __getitem__(self, idx):
         """Select problems (:meth:`ConicFit.__getitem__`), keeping the kernel's ellipse (a
-        recomputation in Python could differ from it in the last bit)."""
-        sub = super().__getitem__(idx)
+        recomputation in Python could differ from it in the last bit).  Where the batch's
+        covariances are not made yet, the selection's are made on its first use, of its
+        problems only (:meth:`_cov_rows`: the same numbers, each problem's covariance
+        depending on its own points alone)."""
+        d = self.__dict__
+        if "normalized_cov" in d or "_cov_fn" in d or _raw_of(d) is None or self.status.ndim == 0:
+            sub = super().__getitem__(idx)
+        else:
+            rows = np.arange(self.status.size).reshape(self.status.shape)[idx]
+            sub = type(self)(
+                u=self.u[idx], method=self.method, status=self.status[idx], n_iter=self.n_iter[idx],
+                cost=self.cost[idx], residuals=self.residuals[idx], sigma=self.sigma[idx], model=self.model,
+                _cov_fn=self._cov_rows(rows),
+                _extra={k: (v[idx] if isinstance(v, np.ndarray) and v.ndim else v) for k, v in self._extra.items()},
+            )
         e = self.ellipse
         val = object.__new__(_Ellipse)
         val.__dict__.update(center=e.center[idx], semi_axes=e.semi_axes[idx], angle=e.angle[idx],
@@ -357,6 +395,23 @@ class NativeConicFit(ConicFit):
         # (the ConicFit field, as a method: covariances on first use, nothing made per fit;
         # a value given to dataclasses.replace or set by __setstate__ shadows it)
         return self._native_cov()
+
+    def _cov_rows(self, rows: np.ndarray):
+        """A function giving the normalized covariances of the problems ``rows`` (an int
+        array of any shape: the result has its shape + (6, 6)), from copies of their inputs
+        (the batch's own arrays are not kept)."""
+        xf, off, wf, cf, f0, n_threads = self._core_args
+        rec, ints = self._raw[0], self._raw[1]
+        r = rows.reshape(-1)
+        lens = off[r + 1] - off[r]
+        sub_off = np.zeros(r.size + 1, dtype=np.int64)
+        np.cumsum(lens, out=sub_off[1:])
+        at = np.repeat(off[r] - sub_off[:-1], lens) + np.arange(int(sub_off[-1]))
+        args = (np.ascontiguousarray(xf[at]), sub_off, None if wf is None else np.ascontiguousarray(wf[at]),
+                None if cf is None else np.ascontiguousarray(cf[at]), np.ascontiguousarray(rec[r]),
+                np.ascontiguousarray(ints[r]), f0, n_threads)
+        shape = rows.shape + (6, 6)
+        return lambda: core().conic_cov(*args).reshape(shape)
 
     def _native_cov(self):
         xf, off, wf, cf, f0, n_threads = self._core_args

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from geomfit.image import _kernels
 from geomfit.image.detect.chains import edge_chains, edge_chains_numpy
-from geomfit.image.detect.conics import on_conic, on_conic_numpy
+from geomfit.image.detect.conics import on_conic, on_conic_at, on_conic_numpy
 from geomfit.image.edges import edge_points, nms_hysteresis
 from geomfit.image.synthetic import random_scene
 
@@ -81,6 +81,20 @@ def test_edge_stage_on_a_photograph():
         a = edge_chains_numpy(ref, np.deg2rad(35.0), 6)
         _same_chains(a, edge_chains(ref, np.deg2rad(35.0), 6))
         assert len(a) > 300
+
+
+@pytest.mark.parametrize("low", [0.0, 0.01, 1e-155, 0.3, -1.0])
+def test_nms_from_the_gradient_is_the_nms_of_its_magnitude(low):
+    for img in _images()[:6]:
+        for sigma in (1.0, 2.0):
+            _, gx0, gy0 = _gradients(img, sigma)
+            for scale in (1.0, 1e-150, 1e150):
+                gx, gy = gx0 * scale, gy0 * scale
+                a = _kernels.nms_hysteresis(np.hypot(gx, gy), gx, gy, low, 2 * abs(low) + 0.005, 2)
+                b = _kernels.nms_hysteresis_grad(gx, gy, low, 2 * abs(low) + 0.005, 2)
+                assert (a is None) == (b is None)
+                if a is not None:
+                    assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
 def test_nms_kernel_thresholds_and_border():
@@ -255,6 +269,12 @@ def test_pairs_within_native_is_the_numpy_code(n, m, self_pairs, r, scale, grid,
         assert a[0].size == int(np.triu(d <= r, 1).sum())
 
 
+def test_ellipse_code_of_the_kernels_is_conictype_ellipse():
+    from geomfit.models.conic import ConicType
+
+    assert _kernels._ELLIPSE == int(ConicType.ELLIPSE)
+
+
 def test_conic_geometry_native_is_conic_to_ellipse():
     """Centres, semi-axes, angles and kinds of random conics (every kind), of ellipses of
     both signs, with NaN / inf entries, zeros and overflowing norms: bitwise those of
@@ -338,6 +358,67 @@ def test_on_conic_native_is_the_numpy_code(shape):
         assert np.array_equal(a, on_conic(ut, q[:, :1], q[:, 1:], nrm[:, :1], nrm[:, 1:], tol, 0.5))
 
 
+def test_on_conic_at_native_is_the_numpy_code():
+    rng = np.random.default_rng(17)
+    g, m, k = 30, 500, 4000
+    u = rng.normal(size=(g, 6))
+    u[:15] = np.array([1.0, 0.0, 1.0, -200 / 600, -200 / 600, (2 * 200**2 - 150**2) / 600**2])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    ang = rng.uniform(0, 2 * np.pi, m)
+    xy = np.stack([200 + 150 * np.cos(ang), 200 + 150 * np.sin(ang)], -1) + rng.normal(0, 1.0, (m, 2))
+    normal = np.stack([np.cos(ang), np.sin(ang)], -1) + rng.normal(0, 0.3, (m, 2))
+    which, idx = rng.integers(0, g, k), rng.integers(0, m, k)
+    for tol in (1.5, rng.uniform(0.5, 3.0, g)):
+        for cosmin in (0.0, 0.87):
+            a, b = _both(on_conic_at, u, tol, which, idx, xy, normal, cosmin)
+            assert a.dtype == b.dtype == bool and a.shape == b.shape == (k,) and np.array_equal(a, b)
+            assert np.array_equal(a, on_conic_numpy(u[which].T, xy[idx, 0], xy[idx, 1], normal[idx, 0],
+                                                    normal[idx, 1], np.broadcast_to(tol, (g,))[which], cosmin))
+    assert on_conic_at(u, 3.0, which, idx, xy, normal, 0.5).mean() > 0.2  # (not vacuous)
+    assert on_conic_at(u, 1.5, which[:0], idx[:0], xy, normal, 0.5).shape == (0,)
+
+
+def test_on_conic_at_kernel_checks_its_input():
+    core = _kernels.native()
+    u, t, xy = np.ones((3, 6)), np.ones(3), np.zeros((4, 2))
+    i = np.zeros(2, dtype=np.int64)
+    with pytest.raises(ValueError, match="out of range"):
+        core.on_conic_at(u, t, i + 3, i, xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match="out of range"):
+        core.on_conic_at(u, t, i, i - 1, xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match="same length"):
+        core.on_conic_at(u, t, i, i[:1], xy, xy, 0.5, 600.0)
+    with pytest.raises(ValueError, match=r"\(G, 6\)"):
+        core.on_conic_at(np.ones((3, 5)), t, i, i, xy, xy, 0.5, 600.0)
+
+
+def test_interfered_native_is_the_numpy_code():
+    from geomfit.image import detect_ellipses
+    from geomfit.image.detect.evidence import interfered, interfered_numpy
+    from geomfit.image.edges import EdgePoints
+
+    n_hit = 0
+    for s in (0, 3, 8):
+        img = random_scene(s).image
+        ep = edge_points(img, 1.5, 0.008, 0.02)
+        for e in detect_ellipses(img):
+            for radius, fd in ((4.5, 0.5), (2.0, 1.0), (8.0, 0.25)):
+                a, b = _both(interfered, e.u, e.points, ep, radius, fd)
+                assert a.dtype == b.dtype == bool and np.array_equal(a, b)
+                assert np.array_equal(a, interfered_numpy(e.u, e.points, ep, radius, fd))
+                n_hit += int(a.sum())
+    assert n_hit > 50  # (not vacuous)
+    rng = np.random.default_rng(3)  # random points, some on a circle
+    xy = np.concatenate([rng.uniform(0, 100, (400, 2)), 50 + 30 * np.stack([np.cos(t := rng.uniform(0, 7, 300)),
+                                                                            np.sin(t)], -1)])
+    ep = EdgePoints(xy, np.zeros_like(xy), np.ones(len(xy)), np.zeros((len(xy), 2), int), (100, 100))
+    u = np.array([1.0, 0.0, 1.0, -50 / 600, -50 / 600, (2 * 50**2 - 30**2) / 600**2])
+    for pts in (xy[400:450], rng.uniform(-20, 120, (60, 2)), xy[:1], np.round(xy[400:420])):
+        for radius in (0.5, 3.0, 1e-3, 0.0, np.inf):
+            a, b = _both(interfered, u, pts, ep, radius, 0.5)
+            assert np.array_equal(a, b)
+
+
 def test_on_conic_kernel_checks_its_buffers():
     core = _kernels.native()
     u = np.ones((6, 3))
@@ -375,9 +456,12 @@ def test_kernels_never_crash_on_bad_images(img, sigma, border):
         mag, gx, gy = _gradients(img, sigma)
         ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, 0.01, 0.02, border)
     assert (ref is None) == (fast is None)
+    with np.errstate(all="ignore"):  # (from the gradient alone: the same arrays)
+        grad = _kernels.nms_hysteresis_grad(gx, gy, 0.01, 0.02, border)
+    assert (ref is None) == (grad is None)
     if ref is not None:
-        for x, y in zip(ref, fast):
-            assert np.array_equal(x, y, equal_nan=True)
+        for x, y, z in zip(ref, fast, grad):
+            assert np.array_equal(x, y, equal_nan=True) and np.array_equal(x, z, equal_nan=True)
         r, c = fast[0], fast[1]
         assert ((r >= border) & (r < img.shape[0] - border) & (c >= border) & (c < img.shape[1] - border)).all()
         from geomfit.image.edges import EdgePoints
@@ -404,6 +488,40 @@ def test_on_conic_never_crashes(p, k, v, t, cosmin):
         a = on_conic_numpy(u, px, px, px, px, tol, cosmin)
         b = on_conic(u, px, px, px, px, tol, cosmin)
     assert np.array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 20), st.integers(0, 50), _values, st.sampled_from([0.0, 0.5, 1.0, np.nan]))
+def test_on_conic_at_never_crashes(g, k, v, cosmin):
+    rng = np.random.default_rng(g * 53 + k)
+    u = rng.normal(size=(g, 6))
+    u[rng.random((g, 6)) < 0.2] = v
+    xy = rng.uniform(-10, 10, (12, 2))
+    xy[rng.random((12, 2)) < 0.3] = v
+    which, idx = rng.integers(0, g, k), rng.integers(0, 12, k)
+    tol = np.full(g, v)
+    with np.errstate(all="ignore"):
+        a, b = _both(on_conic_at, u, tol, which, idx, xy, xy[::-1].copy(), cosmin)
+    assert np.array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 30), st.integers(0, 60), _values, st.sampled_from([0.0, 0.5, 3.0, np.nan, np.inf]))
+def test_interfered_never_crashes(k, m, v, radius):
+    from geomfit.image.detect.evidence import interfered
+    from geomfit.image.edges import EdgePoints
+
+    rng = np.random.default_rng(k * 61 + m)
+    u = rng.normal(size=6)
+    u[rng.random(6) < 0.2] = v
+    xy = rng.uniform(-10, 10, (m, 2))
+    xy[rng.random((m, 2)) < 0.2] = v
+    pts = rng.uniform(-10, 10, (k, 2))
+    pts[rng.random((k, 2)) < 0.1] = v
+    ep = EdgePoints(xy, np.zeros_like(xy), np.ones(m), np.zeros((m, 2), int), (20, 20))
+    with np.errstate(all="ignore"):
+        a, b = _both(interfered, u, pts, ep, radius, 0.5)
+    assert a.shape == b.shape == (k,) and np.array_equal(a, b)
 
 
 @settings(max_examples=80, deadline=None)
@@ -467,6 +585,66 @@ def test_ring_query_native_is_the_numpy_code(n, e, seed, cell):
     with np.errstate(all="ignore"):
         (wa, ia), (wb, ib) = _both(rq.many, c, s, ang, tol)
     assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 400), st.integers(0, 40), st.integers(0, 2**32 - 1), st.sampled_from([3.0, 12.0]))
+def test_ring_query_on_conic_native_is_the_numpy_code(n, e, seed, cell):
+    """The ring query with the on-conic test of its points (random points and normals,
+    points on a circle, ellipses of every size, NaN axes) as the NumPy query and test."""
+    from geomfit.image.detect.conics import RingQuery
+
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 7, n)
+    xy = np.where(rng.random((n, 1)) < 0.5, rng.uniform(0, 300, (n, 2)),
+                  150 + 80 * np.stack([np.cos(t), np.sin(t)], -1) + rng.normal(0, 0.5, (n, 2)))
+    normal = np.stack([np.cos(t), np.sin(t)], -1) + rng.normal(0, 0.2, (n, 2))
+    rq = RingQuery(xy, cell=cell)
+    c, s = rng.uniform(100, 200, (e, 2)), rng.uniform(0.5, 150, (e, 2))
+    c[::3], s[::3] = 150.0, 80.0 + rng.normal(0, 1, (len(s[::3]), 2))
+    s[1::7, 1] = np.nan
+    ang, tol = rng.uniform(-3, 3, e), rng.uniform(0.0, 4.0, e)
+    u = np.array([[1.0, 0.0, 1.0, -150 / 600, -150 / 600, (2 * 150**2 - 80**2) / 600**2]]).repeat(e, 0)
+    u[1::2] = rng.normal(size=(len(u[1::2]), 6))
+    for cosmin in (0.0, 0.9):
+        with np.errstate(all="ignore"):
+            (wa, ia), (wb, ib) = _both(rq.many_on_conic, c, s, ang, tol, u, xy, normal, cosmin)
+            w0, i0 = rq.many(c, s, ang, tol)
+        assert np.array_equal(wa, wb) and np.array_equal(ia, ib) and ia.dtype == ib.dtype
+        assert wa.size <= w0.size
+
+
+def test_ring_query_on_conic_checks_its_input():
+    from geomfit.image.detect.conics import RingQuery
+
+    rq = RingQuery(np.random.default_rng(0).uniform(0, 50, (30, 2)))
+    one = np.ones((1, 2))
+    with pytest.raises(ValueError, match="not those of xy"):
+        rq.many_on_conic(one * 25, one * 10, np.zeros(1), np.ones(1), np.ones((1, 6)), np.zeros((5, 2)),
+                         np.zeros((5, 2)), 0.5)
+    with pytest.raises(ValueError, match=r"\(E, 6\)"):
+        rq.many_on_conic(one * 25, one * 10, np.zeros(1), np.ones(1), np.ones((2, 6)), np.zeros((30, 2)),
+                         np.zeros((30, 2)), 0.5)
+
+
+def test_split_arcs_turnings_are_the_chains_turnings():
+    """The chains' turnings that split_arcs hands to keep_small_loops are _turning's."""
+    from geomfit.image.detect import DetectorParams
+    from geomfit.image.detect.arcs import _turning, split_arcs
+    from geomfit.image.detect.chains import find_chains
+    from geomfit.image.detect.pipeline import resolved
+
+    n = 0
+    for img in _images()[:5]:
+        p = resolved(DetectorParams(), img.shape)
+        for noise in (None, "auto"):
+            ep = edge_points(img, 1.5, 0.008, 0.02, noise=noise)
+            pieces = [c for c in find_chains(ep, p).pieces if c.size >= p.min_arc_points]
+            got = split_arcs(ep, pieces, min_points=p.min_arc_points).chain_turning
+            assert set(got) == {id(c) for c in pieces}
+            assert all(got[id(c)] == _turning(ep, c) for c in pieces)
+            n += len(pieces)
+    assert n > 50
 
 
 def test_large_image():

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "pairs_within", "on_conic", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "nms_hysteresis_grad", "edge_chains", "split_arcs", "padded", "padded_flat", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -89,6 +89,17 @@ def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, 
     return out if out[0].size else None
 
 
+def nms_hysteresis_grad(gx: np.ndarray, gy: np.ndarray, low: float, high: float, border: int):
+    """:func:`geomfit.image.edges.nms_hysteresis` of ``mag = np.hypot(gx, gy)`` (the same
+    arrays), natively from the gradient alone when it can (the magnitude computed only at
+    the pixels the suppression reads), else the NumPy code on ``mag``."""
+    mod = native()
+    if mod is None or border < 1 or not hasattr(mod, "edge_nms_grad"):
+        return nms_hysteresis(np.hypot(gx, gy), gx, gy, low, high, border)
+    out = mod.edge_nms_grad(_c(gx, np.float64), _c(gy, np.float64), float(low), float(high), int(border))
+    return out if out[0].size else None
+
+
 def edge_chains(rc: np.ndarray, normal: np.ndarray, shape: tuple[int, int], cosmax: float,
                 min_length: int) -> list[np.ndarray] | None:
     """The chains of :func:`geomfit.image.detect.chains.edge_chains` natively (None when
@@ -127,6 +138,30 @@ def on_conic(u, px, py, nx, ny, tol, cosmin: float, f0: float) -> np.ndarray | N
     return out.reshape(out_shape)
 
 
+def on_conic_at(u, tol, which, idx, xy, normal, cosmin: float, f0: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.conics.on_conic_at` natively, for ``u`` (G, 6), ``tol``
+    (G,) and points ``xy``, ``normal`` (M, 2) (None when the kernel is off or missing: the
+    caller runs the NumPy code)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "on_conic_at"):
+        return None
+    return mod.on_conic_at(_c(u, np.float64).reshape(-1, 6), _c(tol, np.float64).reshape(-1),
+                           _c(which, np.int64).reshape(-1), _c(idx, np.int64).reshape(-1),
+                           _c(xy, np.float64).reshape(-1, 2), _c(normal, np.float64).reshape(-1, 2),
+                           float(cosmin), float(f0))
+
+
+def interfered(u, pts, xy, radius: float, foreign_dist: float, f0: float) -> np.ndarray | None:
+    """:func:`geomfit.image.detect.evidence.interfered` natively (the same booleans; None
+    when the kernel is off or missing, or for non-finite points or radius: the caller runs
+    the NumPy code)."""
+    mod = native()
+    if mod is None or not hasattr(mod, "interfered"):
+        return None
+    return mod.interfered(_c(u, np.float64).reshape(6), _c(pts, np.float64).reshape(-1, 2),
+                          _c(xy, np.float64).reshape(-1, 2), float(radius), float(foreign_dist), float(f0))
+
+
 def split_arcs(profiles: list, min_radius: float, max_reversal: float, window: int,
                min_points: int) -> list | None:
     """The pieces ``[(start, stop), ...]`` of :func:`geomfit.image.detect.arcs._split_one`
@@ -160,10 +195,19 @@ def padded(groups: list, xy: np.ndarray, max_points: int | None):
     if mod is None or not groups:
         return None
     sizes = np.array([g.size for g in groups], dtype=np.int64)
+    return padded_flat(np.concatenate(groups), sizes, xy, max_points)
+
+
+def padded_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None):
+    """:func:`padded` of the groups given as their indices one after the other ``flat``
+    and their ``sizes`` (G,) (None when the kernel is off or there are no groups)."""
+    mod = native()
+    if mod is None or not sizes.size:
+        return None
+    sizes = _c(sizes, np.int64)
     mp = -1 if max_points is None else int(max_points)
     n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
     lmax = max(int(n_sel.max(initial=0)), 5)
-    flat = np.concatenate(groups).astype(np.int64, copy=False)
     return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)
 
 
@@ -193,13 +237,16 @@ def ellipses_of(u: np.ndarray, f0: float):
     out = mod.conic_geometry(_c(u, np.float64), float(f0))
     if out is None:
         return None
-    from ..models.conic import ConicType, wrap_angle
+    from ..models.conic import wrap_angle
 
     kind, center, semi, y2, x2 = out
     with np.errstate(all="ignore"):
         angle = wrap_angle(0.5 * np.arctan2(y2, x2) + np.pi / 2)
-    angle = np.where(kind == int(ConicType.ELLIPSE), angle, np.nan)
+    angle = np.where(kind == _ELLIPSE, angle, np.nan)
     return center.reshape(-1, 2), semi.reshape(-1, 2), angle, kind
+
+
+_ELLIPSE = 0  # (ConicType.ELLIPSE, checked in tests/image/test_image_kernels.py)
 
 
 def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, tol: float, cosmin: float,
@@ -219,7 +266,7 @@ def agreement_near(cc, half, ell, ca, sa, ea, ec, bs, r_lo, r_hi, u, pre: dict, 
                               float(cosmin), float(f0))
 
 
-def ring_many(ring, centers, semis, angles, tols):
+def ring_many(ring, centers, semis, angles, tols, on=None):
     """:meth:`geomfit.image.detect.conics.RingQuery.many` natively: ``(which, idx)``
     (None when the kernel is off or there is no ellipse: the caller runs the NumPy code).
     The angles' cosines and sines are NumPy's, of the whole array (the per-ellipse NumPy
@@ -234,7 +281,15 @@ def ring_many(ring, centers, semis, angles, tols):
     return mod.ring_many(_c(ring.cx, np.float64), _c(ring.cy, np.float64), _c(ring.cells, np.int64),
                          _c(ring.start, np.int64), _c(ring.order, np.int64), float(ring.half),
                          _c(centers, np.float64).reshape(-1, 2), _c(semis, np.float64).reshape(-1, 2), _c(ct, np.float64),
-                         _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64))
+                         _c(st, np.float64), _c(np.broadcast_to(np.asarray(tols, dtype=np.float64), ang.shape), np.float64),
+                         int(ring.nx), float(ring.lo[0]), float(ring.lo[1]), float(ring.cell),
+                         *((None, None, None, None, 0.0, 0.0) if on is None else _on_args(*on)))
+
+
+def _on_args(u, tol, xy, normal, cosmin, f0):
+    """The on-conic arguments of ``ring_many`` (:meth:`RingQuery.many_on_conic`)."""
+    return (_c(u, np.float64).reshape(-1, 6), _c(tol, np.float64).reshape(-1), _c(xy, np.float64).reshape(-1, 2),
+            _c(normal, np.float64).reshape(-1, 2), float(cosmin), float(f0))
 
 
 def convex_pairs(x: np.ndarray, nin: np.ndarray, ii: np.ndarray, jj: np.ndarray, tol: float) -> np.ndarray | None:

@@ -13,7 +13,8 @@ import numpy as np
 
 from .. import _kernels
 
-__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "on_conic_numpy", "BoxQuery", "RingQuery",
+__all__ = ["F0", "perimeter", "conic_eval", "conic_terms", "on_conic", "on_conic_numpy", "on_conic_at",
+           "on_conic_at_numpy", "BoxQuery", "RingQuery",
            "ring_bounds", "elliptical_radius", "valid_ellipse", "valid_conic", "inside",
            "outward", "inside_distance", "ellipses_of"]
 
@@ -94,6 +95,27 @@ def on_conic_numpy(u: np.ndarray, px: np.ndarray, py: np.ndarray, nx: np.ndarray
     return good
 
 
+def on_conic_at(u: np.ndarray, tol, which: np.ndarray, idx: np.ndarray, xy: np.ndarray, normal: np.ndarray,
+                cosmin: float) -> np.ndarray:
+    """(K,) bool: :func:`on_conic` of each (conic, point) pair given by index, the conic
+    ``which[i]`` of ``u`` (G, 6) with its ``tol`` (a float or (G,)) and the point
+    ``idx[i]`` of ``xy`` with its edge normal ``normal`` (M, 2): the pairs of a query,
+    without gathering the points and conics into (K,) arrays first.  The native kernel
+    (:func:`geomfit.image._kernels.on_conic_at`: the same booleans) when there is one,
+    else :func:`on_conic_at_numpy`."""
+    t = np.broadcast_to(np.asarray(tol, dtype=float), (u.shape[0],))
+    fast = _kernels.on_conic_at(u, t, which, idx, xy, normal, cosmin, F0)
+    return fast if fast is not None else on_conic_at_numpy(u, t, which, idx, xy, normal, cosmin)
+
+
+def on_conic_at_numpy(u: np.ndarray, tol, which: np.ndarray, idx: np.ndarray, xy: np.ndarray, normal: np.ndarray,
+                      cosmin: float) -> np.ndarray:
+    """:func:`on_conic_at` in NumPy (the reference of the native kernel)."""
+    t = np.broadcast_to(np.asarray(tol, dtype=float), (u.shape[0],))
+    q, nrm = xy[idx], normal[idx]
+    return on_conic_numpy(u[which].T, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], t[which], cosmin)
+
+
 class BoxQuery:
     """Indices (ascending) of the points ``xy`` (M, 2) within the square of half-side ``r``
     around ``(cx, cy)`` (borders included), by binary search on the sorted ``x``."""
@@ -136,6 +158,7 @@ class RingQuery:
     def __init__(self, xy: np.ndarray, cell: float = 12.0):
         self.cell = float(cell)
         lo = xy.min(0) if len(xy) else np.zeros(2)
+        self.lo = lo
         ij = np.floor((xy - lo) / self.cell).astype(np.int64) if len(xy) else np.zeros((0, 2), np.int64)
         self.nx = int(ij[:, 0].max(initial=0)) + 1
         self.ny = int(ij[:, 1].max(initial=0)) + 1
@@ -178,6 +201,26 @@ class RingQuery:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         which = np.repeat(np.arange(len(got)), [g.size for g in got])
         return which, np.concatenate(got).astype(np.int64, copy=False)
+
+
+    def many_on_conic(self, centers: np.ndarray, semis: np.ndarray, angles: np.ndarray, tols: np.ndarray,
+                      u: np.ndarray, xy: np.ndarray, normal: np.ndarray, cosmin: float):
+        """The pairs of :meth:`many` whose point is also :func:`on_conic` of its
+        ellipse's conic ``u`` (E, 6) (within ``tols``, edge normals ``normal`` (M, 2) of the
+        grid's points ``xy`` within ``arccos(cosmin)``): one native call, no (ellipse,
+        candidate) arrays (:func:`geomfit.image._kernels.ring_many`), else
+        :meth:`many_on_conic_numpy`."""
+        t = np.broadcast_to(np.asarray(tols, dtype=float), (len(centers),))
+        fast = _kernels.ring_many(self, centers, semis, angles, t, on=(u, t, xy, normal, cosmin, F0))
+        if fast is not None:
+            return fast
+        return self.many_on_conic_numpy(centers, semis, angles, t, u, xy, normal, cosmin)
+
+    def many_on_conic_numpy(self, centers, semis, angles, tols, u, xy, normal, cosmin: float):
+        """:meth:`many_on_conic` by :meth:`many` and :func:`on_conic_at` (its reference)."""
+        which, idx = self.many(centers, semis, angles, tols)
+        good = on_conic_at(u, tols, which, idx, xy, normal, cosmin)
+        return which[good], idx[good]
 
 
 def valid_ellipse(u: np.ndarray, min_axis: float, max_axis: float):

@@ -19,12 +19,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import _kernels, _ndi
-from .conics import BoxQuery, RingQuery, conic_eval, ellipses_of, on_conic, outward, perimeter
+from .conics import (
+    F0,
+    BoxQuery,
+    RingQuery,
+    conic_eval,
+    ellipses_of,
+    on_conic,
+    on_conic_at,
+    outward,
+    perimeter,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..edges import EdgePoints
 
-__all__ = ["support", "bridge", "bridge_numpy", "bridge_args", "occluded_bins", "gather", "interfered", "explained",
+__all__ = ["support", "bridge", "bridge_numpy", "bridge_args", "occluded_bins", "gather", "interfered", "interfered_numpy", "explained",
            "polarity"]
 
 
@@ -215,8 +225,9 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
     ``min_arc_fraction`` of that arc qualifies (a straight edge touching the ellipse
     contributes nothing).  ``queries``: the ``(BoxQuery, RingQuery)`` of ``ep.xy`` (built
     here if not given).  All conics are tested in one batch: the ring query of every
-    ellipse (:meth:`~.conics.RingQuery.many`), one :func:`~.conics.on_conic` call on all
-    (conic, point) pairs, the arc fractions counted per (conic, arc)."""
+    ellipse with the :func:`~.conics.on_conic` test of its points
+    (:meth:`~.conics.RingQuery.many_on_conic`), the arc fractions counted per (conic,
+    arc)."""
     from ...models.conic import ConicType
 
     n_u = u.shape[0]
@@ -229,19 +240,18 @@ def gather(u: np.ndarray, ep: EdgePoints, tol: np.ndarray, cosmin: float,
         ell = finite & (kind == int(ConicType.ELLIPSE)) & np.isfinite(ang) & (np.min(s, -1) > 0)
     tol = np.asarray(tol, dtype=float)
     ke = np.flatnonzero(ell)
-    we, ie = ring.many(c[ke], s[ke], ang[ke], tol[ke])
+    # (the ring query's points on their conics, tested as they are found)
+    we, ie = ring.many_on_conic(c[ke], s[ke], ang[ke], tol[ke], u[ke], ep.xy, ep.normal, cosmin)
     which, idx = [ke[we]], [ie]
     for k in np.flatnonzero(finite & ~ell):  # (conics that are not ellipses: rare)
         near = box(c[k, 0], c[k, 1], s[k, 0] + tol[k] + 1)
+        near = near[on_conic_at(u, tol, np.full(near.size, k, dtype=np.int64), near, ep.xy, ep.normal, cosmin)]
         which.append(np.full(near.size, k, dtype=np.int64))
         idx.append(near)
     which, idx = np.concatenate(which), np.concatenate(idx)
-    srt = np.argsort(which, kind="stable")  # (by conic, points ascending within each)
-    which, idx = which[srt], idx[srt]
-    q = ep.xy[idx]
-    nrm = ep.normal[idx]
-    good = on_conic(u[which].T, q[:, 0], q[:, 1], nrm[:, 0], nrm[:, 1], tol[which], cosmin)
-    which, idx = which[good], idx[good]
+    if which.size > 1 and (which[1:] < which[:-1]).any():  # (the ring query's are in order)
+        srt = np.argsort(which, kind="stable")  # (by conic, points ascending within each)
+        which, idx = which[srt], idx[srt]
     a = arc_of[idx]
     on_arc = a >= 0
     if on_arc.any():
@@ -259,7 +269,15 @@ def interfered(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float, fo
     """(K,) bool: which points ``pts`` (K, 2) of the ellipse ``u`` (6,) have a foreign edge
     pixel (one more than ``foreign_dist`` px off the ellipse) within ``radius``: the
     smoothing of the edge detector mixes the two edges' gradients, which pulls the point
-    off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away)."""
+    off the ellipse (by up to ~0.5 px where another edge runs 2-3 px away).  The native
+    kernel (:func:`geomfit.image._kernels.interfered`: the same booleans) when there is
+    one, else :func:`interfered_numpy`."""
+    fast = _kernels.interfered(u, pts, ep.xy, radius, foreign_dist, F0) if len(pts) else None
+    return fast if fast is not None else interfered_numpy(u, pts, ep, radius, foreign_dist)
+
+
+def interfered_numpy(u: np.ndarray, pts: np.ndarray, ep: EdgePoints, radius: float, foreign_dist: float) -> np.ndarray:
+    """:func:`interfered` in NumPy (the reference of the native kernel)."""
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     # only the edge points within reach of the points' bounding box can be near one

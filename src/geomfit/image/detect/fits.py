@@ -55,22 +55,41 @@ def padded_numpy(groups: list[np.ndarray], xy: np.ndarray, max_points: int | Non
 
 
 def fit_batch(pts: np.ndarray, w: np.ndarray, method: str):
-    """One :func:`geomfit.fit_conic` call on a padded batch (failures as NaN + status)."""
-    from ... import fit_conic
+    """One :func:`geomfit.fit_conic` call on a padded batch (failures as NaN + status);
+    for the float64 arrays the detector makes, straight on the kernel
+    (:func:`geomfit._native.fit_conic_prepared`: the same call without the façade's
+    checks and copies, ~40 us a batch)."""
+    from ... import _native, fit_conic
+    from ...fit import _conic_model
 
+    model = _conic_model(F0)
+    if (_native.has_kernel(model, method, {}, None) and pts.dtype == np.float64 and w.dtype == np.float64
+            and pts.ndim == 3 and pts.shape[-1] == 2 and w.shape == pts.shape[:-1] and pts.flags.c_contiguous
+            and w.flags.c_contiguous and bool((w >= 0).all())):
+        try:
+            return _native.fit_conic_prepared(model, pts, w, method)
+        except ImportError:  # (no compiled core: the façade's NumPy path)
+            pass
     return fit_conic(pts, method=method, weights=w, errors="nan", f0=F0)
 
 
 def rms(res: np.ndarray, w: np.ndarray) -> np.ndarray:
     """(G,) weighted RMS of padded residuals (G, L)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        r = np.where(w > 0, res, 0.0)
+        return _rms_of(np.where(w > 0, res, 0.0), w)
+
+
+def _rms_of(r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
         return np.sqrt(np.sum(w * r * r, -1) / np.maximum(np.sum(w, -1), 1))
 
 
 def fit_rms(fit, w: np.ndarray) -> np.ndarray:
-    """RMS residual of a batch fit (non-finite residuals count as 0)."""
-    return rms(np.where(np.isfinite(fit.residuals), fit.residuals, 0.0), w)
+    """RMS residual of a batch fit (non-finite residuals count as 0): :func:`rms` of them,
+    both masks in one pass."""
+    res = fit.residuals
+    with np.errstate(invalid="ignore"):
+        return _rms_of(np.where((w > 0) & np.isfinite(res), res, 0.0), w)
 
 
 def line_rms(pts: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -171,10 +190,9 @@ def check_groups(groups, pooled, ep, p, min_axis, max_axis, want_ratio=False):
     fit = fit_batch(pts, wts, "hyper_ls")
     u = fit.u
     okv = valid_conic(u, min_axis, max_axis)
-    res = np.where(np.isfinite(fit.residuals), fit.residuals, np.inf)
-    r = rms(np.where(np.isfinite(res), res, 0.0), wts)
-    with np.errstate(invalid="ignore"):
-        within = np.sum((np.abs(res) <= p.tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
+    r = fit_rms(fit, wts)
+    with np.errstate(invalid="ignore"):  # (a non-finite residual is not within tol)
+        within = np.sum((np.abs(fit.residuals) <= p.tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
     limit = merge_limit(pooled, loc, p)
     okv &= (r <= limit) & (within >= p.group_within)
     if want_ratio:
