@@ -58,22 +58,6 @@ nb::tuple edge_nms(Img mag, Img gx, Img gy, double low, double high, std::int64_
                         to_numpy(e.mp), to_numpy(e.mm));
 }
 
-// edge_nms_grad: edge_nms from the gradient (gx, gy) (H, W) alone, the magnitude
-// hypot(gx, gy) computed only where it is read
-nb::tuple edge_nms_grad(Img gx, Img gy, double low, double high, std::int64_t border) {
-  const std::size_t h = gx.shape(0), w = gx.shape(1);
-  if (gy.shape(0) != h || gy.shape(1) != w) throw std::invalid_argument("gx and gy must have the same shape");
-  if (border < 1) throw std::invalid_argument("border must be >= 1");
-  geomfit::image::EdgePixels e;
-  {
-    nb::gil_scoped_release release;
-    e = geomfit::image::nms_hysteresis_grad(gx.data(), gy.data(), static_cast<std::int64_t>(h),
-                                            static_cast<std::int64_t>(w), low, high, border);
-  }
-  return nb::make_tuple(to_numpy(e.r), to_numpy(e.c), to_numpy(e.m0), to_numpy(e.nx), to_numpy(e.ny),
-                        to_numpy(e.mp), to_numpy(e.mm));
-}
-
 // edge_chains: rc (M, 2) int64, normal (M, 2), image shape, cos of the link angle, the
 // shortest chain -> (nodes, offsets)
 nb::tuple edge_chains(I2 rc, D2 normal, std::int64_t h, std::int64_t w, double cosmax,
@@ -436,8 +420,6 @@ void bind_image(nb::module_& m) {
   m.def("edge_nms", &edge_nms, nb::arg("mag"), nb::arg("gx"), nb::arg("gy"), nb::arg("low"),
         nb::arg("high"), nb::arg("border"),
         "non-maximum suppression and hysteresis of the edge detector (geomfit.image.edges)");
-  m.def("edge_nms_grad", &edge_nms_grad, nb::arg("gx"), nb::arg("gy"), nb::arg("low"), nb::arg("high"),
-        nb::arg("border"), "edge_nms from the gradient alone (its magnitude computed where it is read)");
   m.def("edge_chains", &edge_chains, nb::arg("rc"), nb::arg("normal"), nb::arg("h"), nb::arg("w"),
         nb::arg("cosmax"), nb::arg("min_length"),
         "ordered chains of edge pixels (geomfit.image.detect.chains.edge_chains)");

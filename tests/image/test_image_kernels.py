@@ -83,20 +83,6 @@ def test_edge_stage_on_a_photograph():
         assert len(a) > 300
 
 
-@pytest.mark.parametrize("low", [0.0, 0.01, 1e-155, 0.3, -1.0])
-def test_nms_from_the_gradient_is_the_nms_of_its_magnitude(low):
-    for img in _images()[:6]:
-        for sigma in (1.0, 2.0):
-            _, gx0, gy0 = _gradients(img, sigma)
-            for scale in (1.0, 1e-150, 1e150):
-                gx, gy = gx0 * scale, gy0 * scale
-                a = _kernels.nms_hysteresis(np.hypot(gx, gy), gx, gy, low, 2 * abs(low) + 0.005, 2)
-                b = _kernels.nms_hysteresis_grad(gx, gy, low, 2 * abs(low) + 0.005, 2)
-                assert (a is None) == (b is None)
-                if a is not None:
-                    assert all(np.array_equal(x, y) for x, y in zip(a, b))
-
-
 def test_nms_kernel_thresholds_and_border():
     mag, gx, gy = _gradients(random_scene(3).image)
     for low, high, border in ((0.008, 0.02, 2), (0.0, 0.0, 1), (0.05, 0.2, 5), (1e9, 1e9, 2)):
@@ -456,12 +442,9 @@ def test_kernels_never_crash_on_bad_images(img, sigma, border):
         mag, gx, gy = _gradients(img, sigma)
         ref, fast = _both(_kernels.nms_hysteresis, mag, gx, gy, 0.01, 0.02, border)
     assert (ref is None) == (fast is None)
-    with np.errstate(all="ignore"):  # (from the gradient alone: the same arrays)
-        grad = _kernels.nms_hysteresis_grad(gx, gy, 0.01, 0.02, border)
-    assert (ref is None) == (grad is None)
     if ref is not None:
-        for x, y, z in zip(ref, fast, grad):
-            assert np.array_equal(x, y, equal_nan=True) and np.array_equal(x, z, equal_nan=True)
+        for x, y in zip(ref, fast):
+            assert np.array_equal(x, y, equal_nan=True)
         r, c = fast[0], fast[1]
         assert ((r >= border) & (r < img.shape[0] - border) & (c >= border) & (c < img.shape[1] - border)).all()
         from geomfit.image.edges import EdgePoints
@@ -628,7 +611,8 @@ def test_ring_query_on_conic_checks_its_input():
 
 
 def test_split_arcs_turnings_are_the_chains_turnings():
-    """The chains' turnings that split_arcs hands to keep_small_loops are _turning's."""
+    """The chains' turnings that the NumPy split_arcs hands to keep_small_loops are
+    _turning's."""
     from geomfit.image.detect import DetectorParams
     from geomfit.image.detect.arcs import _turning, split_arcs
     from geomfit.image.detect.chains import find_chains
@@ -640,7 +624,11 @@ def test_split_arcs_turnings_are_the_chains_turnings():
         for noise in (None, "auto"):
             ep = edge_points(img, 1.5, 0.008, 0.02, noise=noise)
             pieces = [c for c in find_chains(ep, p).pieces if c.size >= p.min_arc_points]
-            got = split_arcs(ep, pieces, min_points=p.min_arc_points).chain_turning
+            prev = _kernels.set_native(False)  # (the native arc_pieces hands none over:
+            try:  # keep_small_loops then takes chain_turnings, tested in test_front_kernels)
+                got = split_arcs(ep, pieces, min_points=p.min_arc_points).chain_turning
+            finally:
+                _kernels.set_native(prev)
             assert set(got) == {id(c) for c in pieces}
             assert all(got[id(c)] == _turning(ep, c) for c in pieces)
             n += len(pieces)

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "nms_hysteresis_grad", "edge_chains", "split_arcs", "padded", "padded_flat", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "padded_flat", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -86,17 +86,6 @@ def nms_hysteresis(mag: np.ndarray, gx: np.ndarray, gy: np.ndarray, low: float, 
         return reference(mag, gx, gy, low, high, border)
     out = mod.edge_nms(_c(mag, np.float64), _c(gx, np.float64), _c(gy, np.float64), float(low), float(high),
                        int(border))
-    return out if out[0].size else None
-
-
-def nms_hysteresis_grad(gx: np.ndarray, gy: np.ndarray, low: float, high: float, border: int):
-    """:func:`geomfit.image.edges.nms_hysteresis` of ``mag = np.hypot(gx, gy)`` (the same
-    arrays), natively from the gradient alone when it can (the magnitude computed only at
-    the pixels the suppression reads), else the NumPy code on ``mag``."""
-    mod = native()
-    if mod is None or border < 1 or not hasattr(mod, "edge_nms_grad"):
-        return nms_hysteresis(np.hypot(gx, gy), gx, gy, low, high, border)
-    out = mod.edge_nms_grad(_c(gx, np.float64), _c(gy, np.float64), float(low), float(high), int(border))
     return out if out[0].size else None
 
 

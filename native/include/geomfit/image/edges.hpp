@@ -38,66 +38,24 @@ struct EdgePixels {
   std::vector<double> m0, nx, ny, mp, mm;
 };
 
-// The gradient magnitude hypot(gx, gy) (NumPy's np.hypot is the C library's hypot),
-// computed on first use of each pixel: the non-maximum suppression reads it only at the
-// pixels above `low` and their neighbours.
-class LazyMagnitude {
- public:
-  LazyMagnitude(const double* gx, const double* gy, std::int64_t n)
-      : gx_(gx), gy_(gy), mag_(static_cast<std::size_t>(n)), have_(static_cast<std::size_t>(n), 0) {}
-  double operator[](std::int64_t k) {
-    const std::size_t i = static_cast<std::size_t>(k);
-    if (!have_[i]) {
-      mag_[i] = std::hypot(gx_[i], gy_[i]);
-      have_[i] = 1;
-    }
-    return mag_[i];
-  }
-
- private:
-  const double *gx_, *gy_;
-  std::vector<double> mag_;
-  std::vector<char> have_;
-};
-
-// bilinear_nearest of any image type with operator[] (the same arithmetic)
-template <class Img>
-inline double bilinear_nearest_of(Img& img, std::int64_t h, std::int64_t w, double row, double col) {
-  if (!std::isfinite(row) || !std::isfinite(col)) return std::nan("");
-  const double r0f = std::floor(row), c0f = std::floor(col);
-  const double tr = row - r0f, tc = col - c0f;
-  const double rlo = -1.0, rhi = static_cast<double>(h), clo = -1.0, chi = static_cast<double>(w);
-  const std::int64_t r0 = static_cast<std::int64_t>(r0f < rlo ? rlo : (r0f > rhi ? rhi : r0f));
-  const std::int64_t c0 = static_cast<std::int64_t>(c0f < clo ? clo : (c0f > chi ? chi : c0f));
-  auto clip = [](std::int64_t v, std::int64_t n) { return v < 0 ? 0 : (v > n - 1 ? n - 1 : v); };
-  const std::int64_t ra = clip(r0, h) * w, rb = clip(r0 + 1, h) * w;
-  const std::int64_t ca = clip(c0, w), cb = clip(c0 + 1, w);
-  const double wr0 = 1 - tr, wc0 = 1 - tc;
-  const double v00 = img[ra + ca], v01 = img[ra + cb], v10 = img[rb + ca], v11 = img[rb + cb];
-  return v00 * wr0 * wc0 + v01 * wr0 * tc + v10 * tr * wc0 + v11 * tr * tc;
-}
-
 // Pixels at least `border` from the image's edges with mag >= low that are local maxima
 // of mag along the gradient (m0 >= mag one pixel forward, m0 > mag one pixel back,
 // bilinear), kept when their 8-connected group of such pixels reaches `high`.
 // mag, gx, gy: (h, w) row-major.
-// `skip_below` (> 0, or 0 for none): pixels with gx^2 + gy^2 below it are below `low`
-// without computing their magnitude.
-template <class Mag>
-inline EdgePixels nms_hysteresis_of(Mag& mag, const double* gx, const double* gy, std::int64_t h, std::int64_t w,
-                                    double low, double high, std::int64_t border, double skip_below) {
+inline EdgePixels nms_hysteresis(const double* mag, const double* gx, const double* gy,
+                                 std::int64_t h, std::int64_t w, double low, double high,
+                                 std::int64_t border) {
   EdgePixels all;
   if (border < 0) border = 0;
   for (std::int64_t r = border; r < h - border; ++r) {
     for (std::int64_t c = border; c < w - border; ++c) {
       const std::int64_t k = r * w + c;
-      if (skip_below > 0 && gx[k] * gx[k] + gy[k] * gy[k] < skip_below) continue;
       const double m0 = mag[k];
       if (!(m0 >= low)) continue;
       const double nx = gx[k] / m0, ny = gy[k] / m0;
       const double rf = static_cast<double>(r), cf = static_cast<double>(c);
-      const double mp = bilinear_nearest_of(mag, h, w, rf + ny, cf + nx);
-      const double mm = bilinear_nearest_of(mag, h, w, rf - ny, cf - nx);
+      const double mp = bilinear_nearest(mag, h, w, rf + ny, cf + nx);
+      const double mm = bilinear_nearest(mag, h, w, rf - ny, cf - nx);
       if (!(m0 >= mp && m0 > mm)) continue;
       all.r.push_back(r);
       all.c.push_back(c);
@@ -163,34 +121,6 @@ inline EdgePixels nms_hysteresis_of(Mag& mag, const double* gx, const double* gy
     out.mm.push_back(all.mm[i]);
   }
   return out;
-}
-
-inline EdgePixels nms_hysteresis(const double* mag, const double* gx, const double* gy,
-                                 std::int64_t h, std::int64_t w, double low, double high,
-                                 std::int64_t border) {
-  return nms_hysteresis_of(mag, gx, gy, h, w, low, high, border, 0.0);
-}
-
-// The same from the gradient alone: the magnitude computed only where it is read.  A
-// pixel with gx^2 + gy^2 < low^2 (1 - 1e-6) has hypot(gx, gy) < low (the sum of squares
-// and hypot are within a few ulps of the exact values), so its magnitude is not needed.
-// Where more than a quarter of the pixels may reach `low` (a textured photograph), every
-// magnitude is computed first (the lazy reads cost more than they save there).
-inline EdgePixels nms_hysteresis_grad(const double* gx, const double* gy, std::int64_t h, std::int64_t w, double low,
-                                      double high, std::int64_t border) {
-  const double skip = low > 0 && std::isfinite(low) ? low * low * (1 - 1e-6) : 0.0;
-  const std::int64_t n = h * w;
-  std::int64_t above = 0;
-  if (skip > 0)
-    for (std::int64_t k = 0; k < n; ++k) above += !(gx[k] * gx[k] + gy[k] * gy[k] < skip);
-  if (skip <= 0 || 4 * above > n) {
-    std::vector<double> mag(static_cast<std::size_t>(n));
-    for (std::int64_t k = 0; k < n; ++k) mag[static_cast<std::size_t>(k)] = std::hypot(gx[k], gy[k]);
-    const double* m = mag.data();
-    return nms_hysteresis_of(m, gx, gy, h, w, low, high, border, 0.0);
-  }
-  LazyMagnitude mag(gx, gy, n);
-  return nms_hysteresis_of(mag, gx, gy, h, w, low, high, border, skip);
 }
 
 }  // namespace geomfit::image
