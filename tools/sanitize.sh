@@ -19,7 +19,7 @@ echo "sanitized core: $so"
 # the native tests (conic and fundamental-matrix kernels, the detector's kernels, the
 # fuzzing), wherever they live
 shopt -s nullglob
-tests=(tests/test_native*.py tests/native/test_native*.py tests/image/test_image_kernels.py)
+tests=(tests/test_native*.py tests/native/test_native*.py tests/image/test_image_kernels.py tests/image/test_front_kernels.py)
 GEOMFIT_CORE="$so" LD_PRELOAD="$asan:$ubsan" \
   ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 \
   UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
