@@ -6,14 +6,19 @@
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "geomfit/batch.hpp"
 #include "geomfit/conic_fit.hpp"
 #include "geomfit/fundamental_fit.hpp"
+#include "geomfit/image/fits.hpp"
+#include "geomfit/image/merge_test.hpp"
 #include "kernels/dispatch.hpp"
 
 namespace nb = nanobind;
@@ -136,6 +141,61 @@ static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, 
   return n_not_ok;
 }
 
+// merge_test: the detector's merge test (geomfit.image.detect.fits.check_groups) in one
+// call: the groups' points (flat indices into xy (n, 2), sizes (G,)) padded to (G, lmax)
+// (strided to max_points, as fits.padded), fitted by method with the façade's defaults,
+// then tested (geomfit/image/merge_test.hpp) against pooled, loc (G,) and params (tol,
+// group_within, min_axis, max_axis, merge_ratio, merge_floor, loc_pool, loc_residual,
+// max_residual) -> ok (G,) bool, u (G, 6), ratio (G,) = rms / limit; None when a conic's
+// norm overflows (the caller runs the NumPy code)
+static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_points, std::int64_t lmax,
+                             CArr pooled, CArr loc, CArr params, int method, double f0) {
+  const std::size_t g = sizes.shape(0);
+  const std::int64_t G = static_cast<std::int64_t>(g);
+  if (xy.ndim() != 2 || xy.shape(1) != 2) throw std::invalid_argument("xy must be (n, 2)");
+  if (pooled.ndim() != 1 || pooled.shape(0) != g || loc.ndim() != 1 || loc.shape(0) != g)
+    throw std::invalid_argument("pooled and loc must be (G,)");
+  if (params.ndim() != 1 || params.shape(0) != 9) throw std::invalid_argument("params must hold 9 numbers");
+  if (method < 0 || method >= M_COUNT) throw std::invalid_argument("unknown method id");
+  if (!(f0 > 0) || !std::isfinite(f0)) throw std::invalid_argument("f0 must be positive");
+  const std::int64_t nxy = static_cast<std::int64_t>(xy.shape(0));
+  std::int64_t total = 0, longest = 0;
+  for (std::size_t k = 0; k < g; ++k) {
+    const std::int64_t n = sizes.data()[k];
+    if (n < 0) throw std::invalid_argument("sizes must be >= 0");
+    total += n;
+    longest = std::max(longest, max_points < 0 ? n : std::min(n, max_points));
+  }
+  if (total != static_cast<std::int64_t>(flat.shape(0))) throw std::invalid_argument("flat must hold sum(sizes) indices");
+  if (lmax < longest || lmax < 1) throw std::invalid_argument("lmax must hold the longest group");
+  for (std::int64_t i = 0; i < total; ++i)
+    if (flat.data()[i] < 0 || flat.data()[i] >= nxy) throw std::invalid_argument("flat indices out of range");
+  const std::size_t t = g * static_cast<std::size_t>(lmax);
+  std::vector<double> pts(2 * t, 0.0), w(t, 0.0), resid(t), rec(kRec * g);
+  std::vector<std::int64_t> ints(kInts * g), off(g + 1);
+  for (std::size_t k = 0; k <= g; ++k) off[k] = static_cast<std::int64_t>(k) * lmax;
+  Owned<bool> ok(g);
+  Owned<double> u(6 * g), ratio(g);
+  const double* pr = params.data();
+  const geomfit::image::MergeParams mp{pr[0], pr[1], pr[2], pr[3], pr[4], pr[5], pr[6], pr[7], pr[8]};
+  bool fine;
+  {
+    nb::gil_scoped_release release;
+    geomfit::image::padded(flat.data(), sizes.data(), G, xy.data(), max_points, lmax, pts.data(), w.data());
+    geomfit_entry::FitArgs a{pts.data(), off.data(), w.data(), nullptr, nullptr, f0,
+                             rec.data(), ints.data(), resid.data(), nullptr,
+                             method, 1e-10, 100, 0, false, true, 0, 0, false, G, 1};
+    a.n_threads = resolve_threads(0, G, static_cast<std::int64_t>(t));
+    g_kernels.fit(a);
+    for (std::size_t k = 0; k < g; ++k)
+      for (std::size_t j = 0; j < 6; ++j) u.data[6 * k + j] = rec[kRec * k + R_U + j];
+    fine = geomfit::image::merge_test(rec.data() + R_U, kRec, resid.data(), w.data(), G, lmax, pooled.data(),
+                                      loc.data(), f0, mp, ok.data, ratio.data);
+  }
+  if (!fine) return nb::none();
+  return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}));
+}
+
 // conic_cov and conic_residuals: the covariances (P, 6, 6) or the residuals (T,) of the
 // problems of fit_conic's outputs rec (P, kRec or kRecHyper) and ints (P, kInts)
 static nb::ndarray<nb::numpy, double> conic_after(
@@ -203,6 +263,8 @@ NB_MODULE(_core, m) {
         nb::arg("safeguard"), nb::arg("inner"), nb::arg("starts"), nb::arg("want_xhat"),
         nb::arg("hyperaccurate"), nb::arg("want_resid"), nb::arg("n_threads"));
   // (positional only: keyword matching costs a quarter of a microsecond a call)
+  m.def("merge_test", &merge_test,
+        "merge_test(flat, sizes, xy, max_points, lmax, pooled, loc, params, method, f0)");
   m.def("fit_conic_into", &fit_conic_into,
         "fit_conic_into(x, offsets, method, f0, tol, max_iter, n_threads, out)");
   m.def("conic_cov", [](CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,

@@ -233,6 +233,101 @@ def test_padded_kernel_checks_indices():
         core.padded(np.array([0, 1], dtype=np.int64), np.array([2], dtype=np.int64), xy, -1, 1)
 
 
+
+def _merge_case(rng, sizes, noise, bad):
+    """Points near random ellipses (one group per size; some groups spread wide, some with
+    NaN / inf points), with their pooled RMS and localization noise."""
+    xy, groups = [], []
+    start = 0
+    for n in sizes:
+        c, (a, b), th = rng.uniform(0, 400, 2), np.sort(rng.uniform(1, 150, 2))[::-1], rng.uniform(0, np.pi)
+        t = rng.uniform(0, rng.choice([0.5, 2 * np.pi]), n)
+        pts = c + np.stack([a * np.cos(t) * np.cos(th) - b * np.sin(t) * np.sin(th),
+                            a * np.cos(t) * np.sin(th) + b * np.sin(t) * np.cos(th)], -1)
+        pts += rng.normal(0, rng.choice([noise, 10 * noise, 0.0]), pts.shape)
+        if bad and n and rng.random() < 0.3:
+            pts[rng.integers(0, n)] = rng.choice([np.nan, np.inf])
+        xy.append(pts.reshape(-1, 2))
+        groups.append(start + rng.permutation(n) if rng.random() < 0.2 else start + np.arange(n))
+        start += n
+    xy = np.concatenate(xy) if xy else np.zeros((0, 2))
+    pooled = rng.choice([0.0, 0.05, 0.3, np.nan], len(sizes))
+    loc = rng.choice([0.0, 0.1, 0.5], len(sizes))
+    return xy, groups, pooled, loc
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(0, 400), min_size=1, max_size=25), st.sampled_from([None, 5, 40, 300]),
+       st.sampled_from([0.0, 0.2, 1.0]), st.booleans(), st.integers(0, 2**32 - 1))
+def test_merge_test_native_is_the_numpy_code(sizes, max_points, noise, bad, seed):
+    """The merge test in one native call: the same ok, conics and RMS / limit ratios as
+    :func:`check_groups_numpy` (fits of noisy, partial, degenerate and non-finite groups)."""
+    from types import SimpleNamespace
+
+    from geomfit.image.detect.conics import F0
+    from geomfit.image.detect.fits import check_groups_numpy
+    from geomfit.image.detect.params import DetectorParams
+
+    rng = np.random.default_rng(seed)
+    xy, groups, pooled, loc = _merge_case(rng, sizes, noise, bad)
+    p = DetectorParams(group_fit_points=max_points if max_points is not None else 10**9)
+    ep = SimpleNamespace(xy=xy, grad_noise=0.0)
+    mn, mx = float(rng.choice([0.0, 3.0])), float(rng.choice([np.inf, 100.0]))
+    want = check_groups_numpy(groups, pooled, loc, ep, p, mn, mx, want_ratio=True)
+    got = _kernels.merge_test(groups, xy, p.group_fit_points, pooled, loc,
+                              (p.tol, p.group_within, mn, mx, p.merge_ratio, p.merge_floor, p.loc_pool,
+                               p.loc_residual, p.max_residual), F0)
+    assert got is not None
+    assert got[0].dtype == bool and np.array_equal(got[0], want[0])
+    assert np.array_equal(got[1], want[1], equal_nan=True)
+    assert np.array_equal(got[2], want[2], equal_nan=True)
+
+
+def test_merge_test_on_the_detector_is_the_numpy_code():
+    """check_groups as growing calls it on a scene: native and NumPy agree bitwise."""
+    import geomfit.image.detect.hypotheses as H
+    from geomfit.image import detect_ellipses
+    from geomfit.image.detect import fits
+
+    seen = []
+
+    def both(groups, pooled, ep, p, mn, mx, want_ratio=False):
+        a = fits.check_groups(groups, pooled, ep, p, mn, mx, want_ratio=True)
+        b = fits.check_groups_numpy(groups, pooled, fits.loc_noise(groups, ep, p), ep, p, mn, mx, want_ratio=True)
+        seen.append(len(groups))
+        assert np.array_equal(a[0], b[0])
+        assert np.array_equal(a[1], b[1], equal_nan=True) and np.array_equal(a[2], b[2], equal_nan=True)
+        return fits.check_groups(groups, pooled, ep, p, mn, mx, want_ratio)
+
+    orig = H.check_groups
+    H.check_groups = both
+    try:
+        detect_ellipses(random_scene(3).image)
+    finally:
+        H.check_groups = orig
+    assert seen
+
+
+def test_merge_test_kernel_checks_input():
+    core = _kernels.native()
+    xy = np.zeros((4, 2))
+    one, par = np.zeros(1), np.zeros(9)
+    i64 = lambda *v: np.array(v, dtype=np.int64)  # noqa: E731
+    with pytest.raises(ValueError, match="range"):
+        core.merge_test(i64(0, 4), i64(2), xy, -1, 5, one, one, par, 2, 600.0)
+    with pytest.raises(ValueError, match="sum"):
+        core.merge_test(i64(0, 1), i64(3), xy, -1, 5, one, one, par, 2, 600.0)
+    with pytest.raises(ValueError, match="lmax"):
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 1, one, one, par, 2, 600.0)
+    with pytest.raises(ValueError, match="9"):
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, np.zeros(3), 2, 600.0)
+    with pytest.raises(ValueError, match="method"):
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, par, 99, 600.0)
+    with pytest.raises(ValueError, match="G"):
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, np.zeros(2), one, par, 2, 600.0)
+    ok, u, ratio = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0)  # an empty group
+    assert ok.tolist() == [False] and np.isnan(u).all()
+
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 300), st.integers(0, 200), st.booleans(), st.sampled_from([0.0, 0.5, 1.0, 3.0, 40.0, np.nan]),
        st.sampled_from([1.0, 10.0, 1000.0]), st.booleans(), st.integers(0, 2**32 - 1))

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "padded_flat", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
+__all__ = ["native", "set_native", "correlate1d", "diff_medians", "nms_hysteresis", "edge_chains", "split_arcs", "padded", "padded_flat", "merge_test", "pairs_within", "on_conic", "on_conic_at", "interfered", "ellipses_of", "agreement_near", "ring_many",
            "convex_pairs"]
 
 _enabled = os.environ.get("GEOMFIT_IMAGE_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
@@ -198,6 +198,26 @@ def padded_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points:
     n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
     lmax = max(int(n_sel.max(initial=0)), 5)
     return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)
+
+
+def merge_test(groups: list, xy: np.ndarray, max_points: int | None, pooled: np.ndarray, loc: np.ndarray,
+               params, f0: float):
+    """The merge test of :func:`geomfit.image.detect.fits.check_groups` natively (its padded
+    batch, HyperLS fit, RMS, fraction within ``tol``, limit and the conics' validity in one
+    call): ``ok, u, rms / limit`` of the groups, or None when the kernel is off, there are
+    no groups or a conic's norm overflows (the caller runs the NumPy code).  ``params``:
+    tol, group_within, min_axis, max_axis, merge_ratio, merge_floor, loc_pool,
+    loc_residual, max_residual."""
+    mod = native()
+    if mod is None or not groups or not hasattr(mod, "merge_test"):
+        return None
+    sizes = np.array([g.size for g in groups], dtype=np.int64)
+    mp = -1 if max_points is None else int(max_points)
+    n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
+    lmax = max(int(n_sel.max(initial=0)), 5)
+    return mod.merge_test(_c(np.concatenate(groups), np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax,
+                          _c(pooled, np.float64).reshape(-1), _c(loc, np.float64).reshape(-1),
+                          np.array(params, dtype=np.float64), 2, float(f0))
 
 
 def pairs_within(xy: np.ndarray, queries: np.ndarray | None, r: float):

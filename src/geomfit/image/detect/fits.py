@@ -15,7 +15,7 @@ from .. import _kernels
 from .conics import F0, ellipses_of, valid_conic
 
 __all__ = ["padded", "padded_numpy", "fit_batch", "rms", "line_rms", "unbiased", "final_fit", "correlation_length",
-           "loc_noise", "merge_limit", "max_residual", "check_groups"]
+           "loc_noise", "merge_limit", "max_residual", "check_groups", "check_groups_numpy"]
 
 
 def padded(groups: list[np.ndarray], xy: np.ndarray, max_points: int | None = None):
@@ -186,6 +186,19 @@ def check_groups(groups, pooled, ep, p, min_axis, max_axis, want_ratio=False):
     Returns ``ok, u, cov`` (``cov`` zeros unless ``p.band_nsig`` > 0) or, with
     ``want_ratio``, ``ok, u, rms / limit``."""
     loc = loc_noise(groups, ep, p)
+    if p.band_nsig <= 0:  # the kernel: the same test in one call (no covariances)
+        fast = _kernels.merge_test(groups, ep.xy, p.group_fit_points, np.broadcast_to(pooled, (len(groups),)), loc,
+                                   (p.tol, p.group_within, min_axis, max_axis, p.merge_ratio, p.merge_floor,
+                                    p.loc_pool, p.loc_residual, p.max_residual), F0)
+        if fast is not None:
+            okv, u, ratio = fast
+            return (okv, u, ratio) if want_ratio else (okv, u, np.zeros(u.shape + (u.shape[-1],)))
+    return check_groups_numpy(groups, pooled, loc, ep, p, min_axis, max_axis, want_ratio)
+
+
+def check_groups_numpy(groups, pooled, loc, ep, p, min_axis, max_axis, want_ratio=False):
+    """:func:`check_groups` in NumPy (the reference of the native kernel
+    :func:`geomfit.image._kernels.merge_test`), ``loc`` the groups' :func:`loc_noise`."""
     pts, wts = padded(groups, ep.xy, max_points=p.group_fit_points)
     fit = fit_batch(pts, wts, "hyper_ls")
     u = fit.u
