@@ -170,10 +170,20 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
   if (lmax < longest || lmax < 1) throw std::invalid_argument("lmax must hold the longest group");
   for (std::int64_t i = 0; i < total; ++i)
     if (flat.data()[i] < 0 || flat.data()[i] >= nxy) throw std::invalid_argument("flat indices out of range");
-  const std::size_t t = g * static_cast<std::size_t>(lmax);
+  // Each group padded only as far as the fit's sums need to stay those of the (G, lmax)
+  // batch: the fit sums four points at a time (zero weights add exact zeros), then the
+  // rest of lmax one by one; so a group of n points takes ceil(n / 4) * 4 slots where that
+  // is within the four-point blocks of lmax, else lmax (the same numbers, less work)
+  const std::int64_t blocks = lmax / 4 * 4;
+  std::vector<std::int64_t> off(g + 1, 0);
+  for (std::size_t k = 0; k < g; ++k) {
+    const std::int64_t n = sizes.data()[k], m = max_points < 0 ? n : std::min(n, max_points);
+    const std::int64_t q = (m + 3) / 4 * 4;
+    off[k + 1] = off[k] + (q <= blocks ? q : lmax);
+  }
+  const std::size_t t = static_cast<std::size_t>(off[g]);
   std::vector<double> pts(2 * t, 0.0), w(t, 0.0), resid(t), rec(kRec * g);
-  std::vector<std::int64_t> ints(kInts * g), off(g + 1);
-  for (std::size_t k = 0; k <= g; ++k) off[k] = static_cast<std::int64_t>(k) * lmax;
+  std::vector<std::int64_t> ints(kInts * g);
   Owned<bool> ok(g);
   Owned<double> u(6 * g), ratio(g);
   const double* pr = params.data();
@@ -181,7 +191,12 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
   bool fine;
   {
     nb::gil_scoped_release release;
-    geomfit::image::padded(flat.data(), sizes.data(), G, xy.data(), max_points, lmax, pts.data(), w.data());
+    std::int64_t base = 0;
+    for (std::size_t k = 0; k < g; ++k) {  // (group by group, each in its own slots)
+      geomfit::image::padded(flat.data() + base, sizes.data() + k, 1, xy.data(), max_points, off[k + 1] - off[k],
+                             pts.data() + 2 * off[k], w.data() + off[k]);
+      base += sizes.data()[k];
+    }
     geomfit_entry::FitArgs a{pts.data(), off.data(), w.data(), nullptr, nullptr, f0,
                              rec.data(), ints.data(), resid.data(), nullptr,
                              method, 1e-10, 100, 0, false, true, 0, 0, false, G, 1};
@@ -189,7 +204,7 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
     g_kernels.fit(a);
     for (std::size_t k = 0; k < g; ++k)
       for (std::size_t j = 0; j < 6; ++j) u.data[6 * k + j] = rec[kRec * k + R_U + j];
-    fine = geomfit::image::merge_test(rec.data() + R_U, kRec, resid.data(), w.data(), G, lmax, pooled.data(),
+    fine = geomfit::image::merge_test(rec.data() + R_U, kRec, resid.data(), w.data(), off.data(), G, lmax, pooled.data(),
                                       loc.data(), f0, mp, ok.data, ratio.data);
   }
   if (!fine) return nb::none();

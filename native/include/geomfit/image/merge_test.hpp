@@ -27,12 +27,14 @@ struct MergeParams {
 inline double np_max(double a, double b) { return (std::isnan(a) || std::isnan(b)) ? a + b : (a >= b ? a : b); }
 inline double np_min(double a, double b) { return (std::isnan(a) || std::isnan(b)) ? a + b : (a <= b ? a : b); }
 
-// u (g, 6) with stride ustride doubles between rows; resid, w (g, lmax); pooled, loc (g,)
-// -> ok (g,), ratio (g,) = rms / limit.  Returns false when conic_geometry overflows (the
-// caller runs the NumPy code).
+// u (g, 6) with stride ustride doubles between rows; group k's residuals and weights at
+// resid[off[k] .. off[k + 1]), w likewise (at most lmax of them: the row of the padded
+// (g, lmax) batch, the rest of which is weight 0); pooled, loc (g,) -> ok (g,), ratio (g,)
+// = rms / limit.  Returns false when conic_geometry overflows (the caller runs the NumPy
+// code).
 inline bool merge_test(const double* u, std::int64_t ustride, const double* resid, const double* w,
-                       std::int64_t g, std::int64_t lmax, const double* pooled, const double* loc,
-                       double f0, const MergeParams& p, bool* ok, double* ratio) {
+                       const std::int64_t* off, std::int64_t g, std::int64_t lmax, const double* pooled,
+                       const double* loc, double f0, const MergeParams& p, bool* ok, double* ratio) {
   std::vector<double> uu(static_cast<std::size_t>(6 * g)), center(static_cast<std::size_t>(2 * g)),
       semi(static_cast<std::size_t>(2 * g)), y2(static_cast<std::size_t>(g)), x2(static_cast<std::size_t>(g));
   std::vector<std::int64_t> kind(static_cast<std::size_t>(g));
@@ -41,17 +43,19 @@ inline bool merge_test(const double* u, std::int64_t ustride, const double* resi
   if (!conic_geometry(uu.data(), g, f0, kind.data(), center.data(), semi.data(), y2.data(), x2.data()))
     return false;
   const std::size_t L = static_cast<std::size_t>(lmax);
-  std::vector<double> sq(L), in(L);
+  std::vector<double> sq(L, 0.0), in(L, 0.0), wr(L, 0.0);  // (the padded row: 0 past the group)
   const double floor2 = p.merge_floor * p.merge_floor;
   for (std::int64_t k = 0; k < g; ++k) {
-    const double* r = resid + k * lmax;
-    const double* wr = w + k * lmax;
+    const double* r = resid + off[k];
+    const std::size_t nk = static_cast<std::size_t>(off[k + 1] - off[k]);
     for (std::size_t i = 0; i < L; ++i) {
+      if (i >= nk) { sq[i] = in[i] = wr[i] = 0.0; continue; }
+      wr[i] = w[static_cast<std::size_t>(off[k]) + i];
       const double ri = (wr[i] > 0 && std::isfinite(r[i])) ? r[i] : 0.0;
       sq[i] = wr[i] * ri * ri;
       in[i] = (std::fabs(r[i]) <= p.tol) ? wr[i] : 0.0;  // (a NaN is not within tol)
     }
-    const double sw = np_max(np_sum(wr, L), 1.0);
+    const double sw = np_max(np_sum(wr.data(), L), 1.0);
     const double rms = std::sqrt(np_sum(sq.data(), L) / sw);
     const double within = np_sum(in.data(), L) / sw;
     const double pl = np_max(pooled[k], p.loc_pool * loc[k]);
