@@ -404,6 +404,12 @@ class NativeConicFit(ConicFit):
         rec, ints = self._raw[0], self._raw[1]
         r = rows.reshape(-1)
         lens = off[r + 1] - off[r]
+        if wf is not None and r.size and off.size > 1 and off[1] > 0 and bool((np.diff(off) == off[1]).all()):
+            # (problems of one length, e.g. padded batches: each cut after its last point of
+            # non-zero weight, as conic_cov_one skips zero-weight points: the same numbers)
+            nz = wf.reshape(off.size - 1, -1)[r] != 0
+            last = nz.shape[1] - np.argmax(nz[:, ::-1], axis=1)
+            lens = np.where(nz.any(1), last, lens)
         sub_off = np.zeros(r.size + 1, dtype=np.int64)
         np.cumsum(lens, out=sub_off[1:])
         at = np.repeat(off[r] - sub_off[:-1], lens) + np.arange(int(sub_off[-1]))

@@ -172,7 +172,11 @@ def test_selection_covariance_is_the_batch_rows(method):
     x = arcs(40, n=30, sigma=0.5, seed=3)
     w = (rng.random(x.shape[:-1]) < 0.8).astype(float)
     sets = [x[i, : 8 + i % 20] for i in range(40)]
-    for data, kw in ((x, {}), (x, {"weights": w}), (x, {"cov": np.diag([1.0, 2.0])}), (sets, {})):
+    pad = np.zeros_like(w)  # (padded rows: zero weights after each problem's points)
+    for i in range(40):
+        pad[i, : 6 + i % 25] = 1.0
+    for data, kw in ((x, {}), (x, {"weights": w}), (x, {"cov": np.diag([1.0, 2.0])}), (sets, {}),
+                     (x, {"weights": pad}), (x, {"weights": pad, "cov": np.diag([1.0, 2.0])})):
         full = geomfit.fit_conic(data, method, errors="nan", **kw)
         ref = full.normalized_cov
         for idx in (3, [4, 1, 7], slice(2, 9), np.arange(40) % 3 == 0, np.array([[0, 5], [6, 2]])):
