@@ -440,7 +440,9 @@ def test_native_adversarial(method, prob):
     if res.ok:
         assert np.all(np.isfinite(res.u))
         np.testing.assert_allclose(np.linalg.norm(res.u), 1.0, rtol=1e-12)
-        assert abs(np.linalg.det(res.u.reshape(3, 3))) < 1e-10
+        with np.errstate(all="ignore"):  # (LAPACK's det of an exactly singular F warns)
+            det = np.linalg.det(res.u.reshape(3, 3))
+        assert abs(det) < 1e-10
         assert res.cost >= 0
         fin = np.isfinite(d).all(-1)
         assert np.all(np.isfinite(res.residuals[fin]) | np.isinf(res.residuals[fin]))
