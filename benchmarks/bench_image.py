@@ -8,8 +8,10 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
 
 * ``detect_ellipses(skimage.data.coffee())`` (400 x 600 RGB) and
   ``epipolar_geometry(*skimage.data.stereo_motorcycle()[:2])`` (two 500 x 741 RGB):
-  warm (best of ``--repeat`` calls in this process) and cold (a fresh Python process:
-  imports of numpy / scipy / scikit-image included, as for one CLI call).  Each detection
+  warm (best of ``--repeat`` calls in this process) and cold (a fresh Python process, its
+  whole wall time: interpreter start-up and imports included, as for one CLI call; best of
+  3 after one run that writes the bytecode cache, as ``pip install`` does); and
+  ``geomfit detect coffee.png`` itself, the same way.  Each detection
   time is also given as a ratio to ``skimage.feature.canny`` on the same image in the
   same run (coffee: ``canny(gray, sigma=2)``; the synthetic scenes: ``canny(image,
   sigma=1.5)``), the issue's targets being 8x (coffee, warm) and 3x (synthetic).
@@ -53,9 +55,11 @@ Run:  python benchmarks/bench_image.py [--repeat 3] [--scenes 50] [--first-seed 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -269,10 +273,33 @@ def timings(repeat: int) -> None:
         ("detect coffee, one scale", t_det1, f"{len(found1)} ellipses (fine=False)", t_det1 / t_canny),
         ("epipolar motorcycle", t_epi, f"{len(res.matches)} matches, {int(res.inliers.sum())} inliers", None),
     ):
-        out = subprocess.run([sys.executable, "-c", COLD[name]], capture_output=True, text=True)
-        cold = float(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else float("nan")
+        cold = cold_time([sys.executable, "-c", COLD[name]])
         rtxt = f"{ratio:>9.0f}" if ratio is not None else f"{'':>9}"
         print(f"{name:<26}{warm:>10.2f}{rtxt}{cold:>10.2f}  {note}")
+    cli = cold_time([sys.executable, "-m", "geomfit.cli", "detect", str(_coffee_png())])
+    print(f"{'geomfit detect coffee.png':<26}{'':>10}{'':>9}{cli:>10.2f}  the CLI, the whole process")
+
+
+def _coffee_png():
+    import importlib.util
+
+    return Path(importlib.util.find_spec("skimage").submodule_search_locations[0]) / "data" / "coffee.png"
+
+
+def cold_time(cmd: list, repeat: int = 3) -> float:
+    """Wall time (s) of ``cmd`` as a fresh process, interpreter start-up included: best of
+    ``repeat`` runs after one untimed run that writes Python's bytecode cache (as ``pip
+    install`` does; ``PYTHONDONTWRITEBYTECODE`` is dropped from the environment for these
+    runs, else every run compiles geomfit's modules again: ~0.04-0.1 s); NaN if it fails."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    if subprocess.run(cmd, capture_output=True, env=env).returncode != 0:
+        return float("nan")
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        subprocess.run(cmd, capture_output=True, env=env)
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 # the end of the fresh-process scripts below: detect in `img`, print the count, wall and CPU
