@@ -146,8 +146,8 @@ static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, 
 // (strided to max_points, as fits.padded), fitted by method with the façade's defaults,
 // then tested (geomfit/image/merge_test.hpp) against pooled, loc (G,) and params (tol,
 // group_within, min_axis, max_axis, merge_ratio, merge_floor, loc_pool, loc_residual,
-// max_residual) -> ok (G,) bool, u (G, 6), ratio (G,) = rms / limit; None when a conic's
-// norm overflows (the caller runs the NumPy code)
+// max_residual) -> ok (G,) bool, u (G, 6), ratio (G,) = rms / limit, status (G,) int64 (the
+// fits' statuses); None when a conic's norm overflows (the caller runs the NumPy code)
 static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_points, std::int64_t lmax,
                              CArr pooled, CArr loc, CArr params, int method, double f0) {
   const std::size_t g = sizes.shape(0);
@@ -186,6 +186,7 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
   std::vector<std::int64_t> ints(kInts * g);
   Owned<bool> ok(g);
   Owned<double> u(6 * g), ratio(g);
+  Owned<std::int64_t> status(g);
   const double* pr = params.data();
   const geomfit::image::MergeParams mp{pr[0], pr[1], pr[2], pr[3], pr[4], pr[5], pr[6], pr[7], pr[8]};
   bool fine;
@@ -202,13 +203,15 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
                              method, 1e-10, 100, 0, false, true, 0, 0, false, G, 1};
     a.n_threads = resolve_threads(0, G, static_cast<std::int64_t>(t));
     g_kernels.fit(a);
-    for (std::size_t k = 0; k < g; ++k)
+    for (std::size_t k = 0; k < g; ++k) {
       for (std::size_t j = 0; j < 6; ++j) u.data[6 * k + j] = rec[kRec * k + R_U + j];
+      status.data[k] = ints[kInts * k + I_STATUS];
+    }
     fine = geomfit::image::merge_test(rec.data() + R_U, kRec, resid.data(), w.data(), off.data(), G, lmax, pooled.data(),
                                       loc.data(), f0, mp, ok.data, ratio.data);
   }
   if (!fine) return nb::none();
-  return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}));
+  return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}), to_numpy(status, {g}));
 }
 
 // conic_cov and conic_residuals: the covariances (P, 6, 6) or the residuals (T,) of the

@@ -308,6 +308,42 @@ def test_merge_test_on_the_detector_is_the_numpy_code():
     assert seen
 
 
+@pytest.mark.parametrize("seed, noise", [(3, 0.0), (5, 0.0), (7, 0.1)])
+def test_pair_fits_native_is_the_numpy_code(seed, noise):
+    """The arc pairs' union fits as seed_pairs calls them on a scene (the native merge
+    test + the candidates' refit; a noisy image: loc_noise > 0): the same conics, tests
+    and determinations bitwise as the NumPy code (merge_test_flat off)."""
+    import geomfit.image.detect.hypotheses as H
+    from geomfit.image import detect_ellipses
+
+    seen = []
+    orig = H._pair_fits
+
+    def both(a, b, S):
+        got = orig(a, b, S)
+        fast, _kernels.merge_test_flat = _kernels.merge_test_flat, lambda *args: None
+        try:
+            want = orig(a, b, S)
+        finally:
+            _kernels.merge_test_flat = fast
+        seen.append((a.size, int(got[1].sum()), float(S.ep.grad_noise)))
+        assert np.array_equal(got[0], want[0]) and got[0].dtype == want[0].dtype
+        assert np.array_equal(got[1], want[1])
+        assert np.array_equal(got[2], want[2])
+        return got
+
+    image = random_scene(seed).image.astype(float)
+    image += np.random.default_rng(seed).normal(0.0, noise, image.shape) if noise else 0.0
+    H._pair_fits = both
+    try:
+        detect_ellipses(image)
+    finally:
+        H._pair_fits = orig
+    assert seen and any(k for _, k, _ in seen)
+    if noise:
+        assert any(g > 0 for _, _, g in seen)
+
+
 def test_merge_test_kernel_checks_input():
     core = _kernels.native()
     xy = np.zeros((4, 2))
@@ -325,8 +361,8 @@ def test_merge_test_kernel_checks_input():
         core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, par, 99, 600.0)
     with pytest.raises(ValueError, match="G"):
         core.merge_test(i64(0, 1), i64(2), xy, -1, 5, np.zeros(2), one, par, 2, 600.0)
-    ok, u, ratio = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0)  # an empty group
-    assert ok.tolist() == [False] and np.isnan(u).all()
+    ok, u, ratio, status = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0)  # an empty group
+    assert ok.tolist() == [False] and np.isnan(u).all() and status.tolist() != [0]
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 300), st.integers(0, 200), st.booleans(), st.sampled_from([0.0, 0.5, 1.0, 3.0, 40.0, np.nan]),

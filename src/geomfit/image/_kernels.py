@@ -187,16 +187,19 @@ def padded(groups: list, xy: np.ndarray, max_points: int | None):
     return padded_flat(np.concatenate(groups), sizes, xy, max_points)
 
 
-def padded_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None):
+def padded_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None,
+                lmax: int | None = None):
     """:func:`padded` of the groups given as their indices one after the other ``flat``
-    and their ``sizes`` (G,) (None when the kernel is off or there are no groups)."""
+    and their ``sizes`` (G,) (None when the kernel is off or there are no groups); ``lmax``:
+    the batch's width when it is to be wider than its longest group (the width of a
+    larger batch these groups are part of: the same rows, so the same fits)."""
     mod = native()
     if mod is None or not sizes.size:
         return None
     sizes = _c(sizes, np.int64)
     mp = -1 if max_points is None else int(max_points)
     n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
-    lmax = max(int(n_sel.max(initial=0)), 5)
+    lmax = max(int(n_sel.max(initial=0)), 5, 0 if lmax is None else int(lmax))
     return mod.padded(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax)
 
 
@@ -208,14 +211,26 @@ def merge_test(groups: list, xy: np.ndarray, max_points: int | None, pooled: np.
     no groups or a conic's norm overflows (the caller runs the NumPy code).  ``params``:
     tol, group_within, min_axis, max_axis, merge_ratio, merge_floor, loc_pool,
     loc_residual, max_residual."""
-    mod = native()
-    if mod is None or not groups or not hasattr(mod, "merge_test"):
+    if not groups:
         return None
     sizes = np.array([g.size for g in groups], dtype=np.int64)
+    out = merge_test_flat(np.concatenate(groups), sizes, xy, max_points, pooled, loc, params, f0)
+    return None if out is None else out[:3]
+
+
+def merge_test_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None,
+                    pooled: np.ndarray, loc: np.ndarray, params, f0: float):
+    """:func:`merge_test` of the groups given as their indices one after the other
+    ``flat`` and their ``sizes`` (G,): ``ok, u, rms / limit, status`` (``status`` (G,) the
+    fits' :class:`geomfit.errors.Status` codes), or None (as :func:`merge_test`)."""
+    mod = native()
+    if mod is None or not sizes.size or not hasattr(mod, "merge_test"):
+        return None
+    sizes = _c(sizes, np.int64)
     mp = -1 if max_points is None else int(max_points)
     n_sel = sizes if mp < 0 else np.minimum(sizes, mp)
     lmax = max(int(n_sel.max(initial=0)), 5)
-    return mod.merge_test(_c(np.concatenate(groups), np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax,
+    return mod.merge_test(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax,
                           _c(pooled, np.float64).reshape(-1), _c(loc, np.float64).reshape(-1),
                           np.array(params, dtype=np.float64), 2, float(f0))
 

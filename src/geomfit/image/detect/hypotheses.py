@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...errors import Status
 from .. import _kernels
 from .conics import (
     F0,
@@ -446,20 +447,31 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     flat = np.concatenate(parts)[at] if parts else np.zeros(0, dtype=np.int64)
     sizes = slen[ia] + slen[ib]
     pooled = np.sqrt((A.ss[a] + A.ss[b]) / (A.n[a] + A.n[b]))
-    fast = _kernels.padded_flat(flat, sizes, ep.xy, None)
     groups = None
-    if fast is None or ep.grad_noise > 0:  # (the groups themselves: the NumPy padding, loc_noise)
+    if ep.grad_noise > 0:  # (the groups themselves: loc_noise)
         ends = np.cumsum(sizes).tolist()
         groups = [flat[e - n:e] for e, n in zip(ends, sizes.tolist())]
-    pts, wts = fast if fast is not None else padded(groups, ep.xy)
-    fit = fit_batch(pts, wts, "hyper_ls")
-    up = np.where(np.isfinite(fit.u), fit.u, 0.0)
-    r = fit_rms(fit, wts)
-    with np.errstate(invalid="ignore"):  # (a non-finite residual is not within tol)
-        within = np.sum((np.abs(fit.residuals) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
-    limit = merge_limit(pooled, loc_noise(groups, ep, p) if groups is not None else np.zeros(a.size), p)
-    oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
-    okp = oke & fit.ok & (r <= limit) & (within >= p.group_within)
+    loc = loc_noise(groups, ep, p) if groups is not None else np.zeros(a.size)
+    # the fit and the merge test in one native call (the conics, the tests' booleans and
+    # the fits' statuses; no padded residuals or result object), else the NumPy code
+    fast = _kernels.merge_test_flat(flat, sizes, ep.xy, None, pooled, loc,
+                                    (tol, p.group_within, p.min_axis, p.max_axis, p.merge_ratio, p.merge_floor,
+                                     p.loc_pool, p.loc_residual, p.max_residual), F0)
+    fit = None
+    if fast is not None:
+        okm, u, _, status = fast
+        up = np.where(np.isfinite(u), u, 0.0)
+        oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
+        okp = oke & okm & ((status == int(Status.OK)) | (status == int(Status.MAX_ITER)))
+    else:
+        fit, wts = _pair_fit_numpy(flat, sizes, groups, ep)
+        up = np.where(np.isfinite(fit.u), fit.u, 0.0)
+        r = fit_rms(fit, wts)
+        with np.errstate(invalid="ignore"):  # (a non-finite residual is not within tol)
+            within = np.sum((np.abs(fit.residuals) <= tol) * wts, -1) / np.maximum(wts.sum(-1), 1)
+        limit = merge_limit(pooled, loc, p)
+        oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
+        okp = oke & fit.ok & (r <= limit) & (within >= p.group_within)
     # the two arcs must lie apart on the ellipse (neighbouring arcs are grown anyway)
     ct, st = np.cos(ae)[:, None], np.sin(ae)[:, None]
     mean_dir = []
@@ -476,10 +488,28 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     rel = np.full(okp.shape, np.inf)
     cand = np.flatnonzero(okp)
     if cand.size:
-        es = fit[cand].ellipse_std
+        if fit is None:  # the fits of the pairs still in again, in a batch of the same width
+            off = np.cumsum(sizes) - sizes
+            sz = sizes[cand]
+            at = np.repeat(off[cand] - (np.cumsum(sz) - sz), sz) + np.arange(int(sz.sum()))
+            pts, wts = _kernels.padded_flat(flat[at], sz, ep.xy, None, lmax=int(sizes.max()))
+            es = fit_batch(pts, wts, "hyper_ls").ellipse_std
+        else:
+            es = fit[cand].ellipse_std
         with np.errstate(invalid="ignore", divide="ignore"):
             rel[cand] = np.maximum(np.hypot(es[:, 0], es[:, 1]), es[:, 2:4].max(-1)) / se[cand, 1]
     return up, okp, rel
+
+
+def _pair_fit_numpy(flat: np.ndarray, sizes: np.ndarray, groups, ep):
+    """The pairs' padded batch (natively where the kernel is on) and its HyperLS fit:
+    ``fit, weights`` (the NumPy path of :func:`_pair_fits`)."""
+    fast = _kernels.padded_flat(flat, sizes, ep.xy, None)
+    if fast is None and groups is None:
+        ends = np.cumsum(sizes).tolist()
+        groups = [flat[e - n:e] for e, n in zip(ends, sizes.tolist())]
+    pts, wts = fast if fast is not None else padded(groups, ep.xy)
+    return fit_batch(pts, wts, "hyper_ls"), wts
 
 
 def adjacent_pairs(S: Scale, joined: list[np.ndarray] | None) -> np.ndarray:
