@@ -147,9 +147,12 @@ static std::int64_t fit_conic_into(CArr x, IArr offsets, int method, double f0, 
 // then tested (geomfit/image/merge_test.hpp) against pooled, loc (G,) and params (tol,
 // group_within, min_axis, max_axis, merge_ratio, merge_floor, loc_pool, loc_residual,
 // max_residual) -> ok (G,) bool, u (G, 6), ratio (G,) = rms / limit, status (G,) int64 (the
-// fits' statuses); None when a conic's norm overflows (the caller runs the NumPy code)
+// fits' statuses); with want_cov also sigma (G,) (the fits' sigma_hat) and the normalized
+// covariances (K, 6, 6) of the K groups that passed, in their order (conic_cov of their
+// points: zero weights skipped, so those of the padded batch); None when a conic's norm
+// overflows (the caller runs the NumPy code)
 static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_points, std::int64_t lmax,
-                             CArr pooled, CArr loc, CArr params, int method, double f0) {
+                             CArr pooled, CArr loc, CArr params, int method, double f0, bool want_cov) {
   const std::size_t g = sizes.shape(0);
   const std::int64_t G = static_cast<std::int64_t>(g);
   if (xy.ndim() != 2 || xy.shape(1) != 2) throw std::invalid_argument("xy must be (n, 2)");
@@ -211,7 +214,32 @@ static nb::object merge_test(IArr flat, IArr sizes, CArr xy, std::int64_t max_po
                                       loc.data(), f0, mp, ok.data, ratio.data);
   }
   if (!fine) return nb::none();
-  return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}), to_numpy(status, {g}));
+  if (!want_cov)
+    return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}), to_numpy(status, {g}));
+  Owned<double> sigma(g);
+  std::vector<std::int64_t> soff(1, 0), sints;
+  std::vector<double> sx, sw, srec;
+  for (std::size_t k = 0; k < g; ++k) {
+    sigma.data[k] = rec[kRec * k + R_SIGMA];
+    if (!ok.data[k]) continue;
+    const std::size_t lo = static_cast<std::size_t>(off[k]), hi = static_cast<std::size_t>(off[k + 1]);
+    sx.insert(sx.end(), pts.begin() + static_cast<std::ptrdiff_t>(2 * lo), pts.begin() + static_cast<std::ptrdiff_t>(2 * hi));
+    sw.insert(sw.end(), w.begin() + static_cast<std::ptrdiff_t>(lo), w.begin() + static_cast<std::ptrdiff_t>(hi));
+    srec.insert(srec.end(), rec.begin() + static_cast<std::ptrdiff_t>(kRec * k), rec.begin() + static_cast<std::ptrdiff_t>(kRec * (k + 1)));
+    sints.insert(sints.end(), ints.begin() + static_cast<std::ptrdiff_t>(kInts * k), ints.begin() + static_cast<std::ptrdiff_t>(kInts * (k + 1)));
+    soff.push_back(soff.back() + static_cast<std::int64_t>(hi - lo));
+  }
+  const std::size_t nk = soff.size() - 1;
+  Owned<double> ncov(36 * nk);
+  if (nk > 0) {
+    geomfit_entry::CovArgs a{sx.data(), soff.data(), sw.data(), nullptr, f0, srec.data(), kRec, sints.data(),
+                             ncov.data, static_cast<std::int64_t>(nk), 1};
+    nb::gil_scoped_release release;
+    a.n_threads = resolve_threads(0, static_cast<std::int64_t>(nk), soff.back());
+    g_kernels.cov(a);
+  }
+  return nb::make_tuple(to_numpy(ok, {g}), to_numpy(u, {g, 6}), to_numpy(ratio, {g}), to_numpy(status, {g}),
+                        to_numpy(sigma, {g}), to_numpy(ncov, {nk, 6, 6}));
 }
 
 // conic_cov and conic_residuals: the covariances (P, 6, 6) or the residuals (T,) of the
@@ -282,7 +310,7 @@ NB_MODULE(_core, m) {
         nb::arg("hyperaccurate"), nb::arg("want_resid"), nb::arg("n_threads"));
   // (positional only: keyword matching costs a quarter of a microsecond a call)
   m.def("merge_test", &merge_test,
-        "merge_test(flat, sizes, xy, max_points, lmax, pooled, loc, params, method, f0)");
+        "merge_test(flat, sizes, xy, max_points, lmax, pooled, loc, params, method, f0, want_cov)");
   m.def("fit_conic_into", &fit_conic_into,
         "fit_conic_into(x, offsets, method, f0, tol, max_iter, n_threads, out)");
   m.def("conic_cov", [](CArr x, IArr offsets, std::optional<CArr> w, std::optional<CArr> cov,

@@ -321,7 +321,7 @@ def test_pair_fits_native_is_the_numpy_code(seed, noise):
 
     def both(a, b, S):
         got = orig(a, b, S)
-        fast, _kernels.merge_test_flat = _kernels.merge_test_flat, lambda *args: None
+        fast, _kernels.merge_test_flat = _kernels.merge_test_flat, lambda *args, **kw: None
         try:
             want = orig(a, b, S)
         finally:
@@ -350,19 +350,21 @@ def test_merge_test_kernel_checks_input():
     one, par = np.zeros(1), np.zeros(9)
     i64 = lambda *v: np.array(v, dtype=np.int64)  # noqa: E731
     with pytest.raises(ValueError, match="range"):
-        core.merge_test(i64(0, 4), i64(2), xy, -1, 5, one, one, par, 2, 600.0)
+        core.merge_test(i64(0, 4), i64(2), xy, -1, 5, one, one, par, 2, 600.0, False)
     with pytest.raises(ValueError, match="sum"):
-        core.merge_test(i64(0, 1), i64(3), xy, -1, 5, one, one, par, 2, 600.0)
+        core.merge_test(i64(0, 1), i64(3), xy, -1, 5, one, one, par, 2, 600.0, False)
     with pytest.raises(ValueError, match="lmax"):
-        core.merge_test(i64(0, 1), i64(2), xy, -1, 1, one, one, par, 2, 600.0)
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 1, one, one, par, 2, 600.0, False)
     with pytest.raises(ValueError, match="9"):
-        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, np.zeros(3), 2, 600.0)
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, np.zeros(3), 2, 600.0, False)
     with pytest.raises(ValueError, match="method"):
-        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, par, 99, 600.0)
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, one, one, par, 99, 600.0, False)
     with pytest.raises(ValueError, match="G"):
-        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, np.zeros(2), one, par, 2, 600.0)
-    ok, u, ratio, status = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0)  # an empty group
+        core.merge_test(i64(0, 1), i64(2), xy, -1, 5, np.zeros(2), one, par, 2, 600.0, False)
+    ok, u, ratio, status = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0, False)  # an empty group
     assert ok.tolist() == [False] and np.isnan(u).all() and status.tolist() != [0]
+    ok, u, ratio, status, sigma, ncov = core.merge_test(i64(), i64(0), xy, -1, 5, one, one, par, 2, 600.0, True)
+    assert ok.tolist() == [False] and sigma.shape == (1,) and ncov.shape == (0, 6, 6)
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 300), st.integers(0, 200), st.booleans(), st.sampled_from([0.0, 0.5, 1.0, 3.0, 40.0, np.nan]),

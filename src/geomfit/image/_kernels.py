@@ -219,10 +219,12 @@ def merge_test(groups: list, xy: np.ndarray, max_points: int | None, pooled: np.
 
 
 def merge_test_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_points: int | None,
-                    pooled: np.ndarray, loc: np.ndarray, params, f0: float):
+                    pooled: np.ndarray, loc: np.ndarray, params, f0: float, want_cov: bool = False):
     """:func:`merge_test` of the groups given as their indices one after the other
     ``flat`` and their ``sizes`` (G,): ``ok, u, rms / limit, status`` (``status`` (G,) the
-    fits' :class:`geomfit.errors.Status` codes), or None (as :func:`merge_test`)."""
+    fits' :class:`geomfit.errors.Status` codes), with ``want_cov`` also ``sigma`` (G,) (the
+    fits' ``sigma``) and the ``normalized_cov`` (K, 6, 6) of the K groups where ``ok``, in
+    their order; or None (as :func:`merge_test`)."""
     mod = native()
     if mod is None or not sizes.size or not hasattr(mod, "merge_test"):
         return None
@@ -232,7 +234,7 @@ def merge_test_flat(flat: np.ndarray, sizes: np.ndarray, xy: np.ndarray, max_poi
     lmax = max(int(n_sel.max(initial=0)), 5)
     return mod.merge_test(_c(flat, np.int64), sizes, _c(xy, np.float64).reshape(-1, 2), mp, lmax,
                           _c(pooled, np.float64).reshape(-1), _c(loc, np.float64).reshape(-1),
-                          np.array(params, dtype=np.float64), 2, float(f0))
+                          np.array(params, dtype=np.float64), 2, float(f0), bool(want_cov))
 
 
 def pairs_within(xy: np.ndarray, queries: np.ndarray | None, r: float):

@@ -456,10 +456,10 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     # the fits' statuses; no padded residuals or result object), else the NumPy code
     fast = _kernels.merge_test_flat(flat, sizes, ep.xy, None, pooled, loc,
                                     (tol, p.group_within, p.min_axis, p.max_axis, p.merge_ratio, p.merge_floor,
-                                     p.loc_pool, p.loc_residual, p.max_residual), F0)
+                                     p.loc_pool, p.loc_residual, p.max_residual), F0, want_cov=True)
     fit = None
     if fast is not None:
-        okm, u, _, status = fast
+        okm, u, _, status, sigma, ncov = fast
         up = np.where(np.isfinite(u), u, 0.0)
         oke, ce, se, ae = valid_ellipse(up, p.min_axis, p.max_axis)
         okp = oke & okm & ((status == int(Status.OK)) | (status == int(Status.MAX_ITER)))
@@ -488,12 +488,12 @@ def _pair_fits(a: np.ndarray, b: np.ndarray, S: Scale):
     rel = np.full(okp.shape, np.inf)
     cand = np.flatnonzero(okp)
     if cand.size:
-        if fit is None:  # the fits of the pairs still in again, in a batch of the same width
-            off = np.cumsum(sizes) - sizes
-            sz = sizes[cand]
-            at = np.repeat(off[cand] - (np.cumsum(sz) - sz), sz) + np.arange(int(sz.sum()))
-            pts, wts = _kernels.padded_flat(flat[at], sz, ep.xy, None, lmax=int(sizes.max()))
-            es = fit_batch(pts, wts, "hyper_ls").ellipse_std
+        if fit is None:  # (the kernel's covariances of the groups that passed, in order)
+            from ...uncertainty import ellipse_cov
+
+            with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+                cov = sigma[cand, None, None] ** 2 * ncov[(np.cumsum(okm) - 1)[cand]]
+            es = np.sqrt(np.clip(np.diagonal(ellipse_cov(u[cand], cov, F0), axis1=-2, axis2=-1), 0, None))
         else:
             es = fit[cand].ellipse_std
         with np.errstate(invalid="ignore", divide="ignore"):
