@@ -7,7 +7,9 @@
 // pixel, the loop opened at that pixel's first link), at least min_length pixels.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <stdexcept>
 #include <vector>
@@ -18,6 +20,89 @@ struct ChainList {
   std::vector<std::int64_t> nodes;    // the chains' pixel indices, one chain after the other
   std::vector<std::int64_t> offsets;  // (n_chains + 1): chain k is nodes[offsets[k]:offsets[k+1]]
 };
+
+// The chains of the links (li[e], lj[e]) between m edge pixels, appended to nodes /
+// offsets (offsets holding its leading 0): junction pixels (three or more links) cut out,
+// the components from their smallest node, each walked from its seed (its smallest end
+// pixel, else its smallest pixel: a loop opened at that pixel's first link in the list);
+// components of fewer than min_length pixels dropped.  Shared by edge_chains here and
+// edge_chains_sparse (front.hpp), which differ only in how they find the links.
+inline void chains_from_links(std::size_t mm, const std::vector<std::int64_t>& li, const std::vector<std::int64_t>& lj,
+                              std::int64_t min_length, std::vector<std::int64_t>& nodes,
+                              std::vector<std::int64_t>& offsets) {
+  std::vector<std::int64_t> deg(mm, 0);
+  for (std::size_t e = 0; e < li.size(); ++e) {
+    ++deg[static_cast<std::size_t>(li[e])];
+    ++deg[static_cast<std::size_t>(lj[e])];
+  }
+  std::vector<std::int64_t> ki, kj;  // the links kept: neither end a junction
+  for (std::size_t e = 0; e < li.size(); ++e)
+    if (deg[static_cast<std::size_t>(li[e])] < 3 && deg[static_cast<std::size_t>(lj[e])] < 3) {
+      ki.push_back(li[e]);
+      kj.push_back(lj[e]);
+    }
+  std::vector<std::int64_t> nb(2 * mm, -1), nlink(2 * mm, -1);  // two neighbours (and link ids)
+  std::fill(deg.begin(), deg.end(), 0);
+  auto add = [&](std::int64_t a, std::int64_t b, std::int64_t e) {
+    const std::size_t s = static_cast<std::size_t>(a);
+    nb[2 * s + static_cast<std::size_t>(deg[s])] = b;
+    nlink[2 * s + static_cast<std::size_t>(deg[s])] = e;
+    ++deg[s];
+  };
+  for (std::size_t e = 0; e < ki.size(); ++e) {
+    add(ki[e], kj[e], static_cast<std::int64_t>(e));
+    add(kj[e], ki[e], static_cast<std::int64_t>(e));
+  }
+  std::vector<char> seen(mm, 0);
+  std::vector<std::int64_t> stack;
+  for (std::size_t s = 0; s < mm; ++s) {
+    if (seen[s]) continue;
+    std::int64_t size = 0, seed = -1;
+    stack.assign(1, static_cast<std::int64_t>(s));
+    seen[s] = 1;
+    while (!stack.empty()) {
+      const std::int64_t a = stack.back();
+      stack.pop_back();
+      ++size;
+      const std::size_t ua = static_cast<std::size_t>(a);
+      if (deg[ua] == 1 && (seed < 0 || a < seed)) seed = a;
+      for (std::int64_t t = 0; t < deg[ua]; ++t) {
+        const std::int64_t b = nb[2 * ua + static_cast<std::size_t>(t)];
+        if (!seen[static_cast<std::size_t>(b)]) {
+          seen[static_cast<std::size_t>(b)] = 1;
+          stack.push_back(b);
+        }
+      }
+    }
+    if (size < min_length) continue;
+    std::int64_t cut = -1;  // the link opened in a loop
+    if (seed < 0) {
+      seed = static_cast<std::int64_t>(s);  // (the smallest node)
+      if (deg[s] == 2) {
+        const std::int64_t e0 = nlink[2 * s], e1 = nlink[2 * s + 1];
+        cut = e0 < e1 ? e0 : e1;  // its first link in the list
+      }
+    }
+    std::int64_t prev_link = cut, a = seed;  // the walk from the seed along the path
+    for (std::int64_t step = 0; step < size; ++step) {
+      nodes.push_back(a);
+      const std::size_t ua = static_cast<std::size_t>(a);
+      std::int64_t next = -1, via = -1;
+      for (std::int64_t t = 0; t < deg[ua]; ++t) {
+        const std::int64_t e = nlink[2 * ua + static_cast<std::size_t>(t)];
+        if (e != prev_link && e != cut) {
+          next = nb[2 * ua + static_cast<std::size_t>(t)];
+          via = e;
+          break;
+        }
+      }
+      if (next < 0) break;
+      prev_link = via;
+      a = next;
+    }
+    offsets.push_back(static_cast<std::int64_t>(nodes.size()));
+  }
+}
 
 // rc: (m, 2) pixel (row, col), every one inside an (h, w) image and each pixel at most
 // once; normal: (m, 2) unit gradient directions.  cosmax: cos of the largest angle between
@@ -77,85 +162,7 @@ inline ChainList edge_chains(const std::int64_t* rc, const double* normal, std::
         li.push_back(idx[a]);
         lj.push_back(idx[at(r + DR[d], c + DC[d])]);
       }
-  const std::size_t mm = static_cast<std::size_t>(m);
-  std::vector<std::int64_t> deg(mm, 0);
-  for (std::size_t e = 0; e < li.size(); ++e) {
-    ++deg[static_cast<std::size_t>(li[e])];
-    ++deg[static_cast<std::size_t>(lj[e])];
-  }
-  // junction pixels (three or more links) cut out: the links kept, their neighbours
-  std::vector<std::int64_t> ki, kj;
-  for (std::size_t e = 0; e < li.size(); ++e)
-    if (deg[static_cast<std::size_t>(li[e])] < 3 && deg[static_cast<std::size_t>(lj[e])] < 3) {
-      ki.push_back(li[e]);
-      kj.push_back(lj[e]);
-    }
-  std::vector<std::int64_t> nb(2 * mm, -1), nlink(2 * mm, -1);  // two neighbours (and link ids)
-  std::fill(deg.begin(), deg.end(), 0);
-  auto add = [&](std::int64_t a, std::int64_t b, std::int64_t e) {
-    const std::size_t s = static_cast<std::size_t>(a);
-    nb[2 * s + static_cast<std::size_t>(deg[s])] = b;
-    nlink[2 * s + static_cast<std::size_t>(deg[s])] = e;
-    ++deg[s];
-  };
-  for (std::size_t e = 0; e < ki.size(); ++e) {
-    add(ki[e], kj[e], static_cast<std::int64_t>(e));
-    add(kj[e], ki[e], static_cast<std::int64_t>(e));
-  }
-  // the components, each from its smallest node: size and seed (first end pixel, or the
-  // first pixel of a loop or of a single pixel)
-  std::vector<char> seen(mm, 0);
-  std::vector<std::int64_t> comp, stack;
-  for (std::size_t s = 0; s < mm; ++s) {
-    if (seen[s]) continue;
-    comp.clear();
-    stack.assign(1, static_cast<std::int64_t>(s));
-    seen[s] = 1;
-    std::int64_t seed = -1;
-    while (!stack.empty()) {
-      const std::int64_t a = stack.back();
-      stack.pop_back();
-      comp.push_back(a);
-      const std::size_t ua = static_cast<std::size_t>(a);
-      if (deg[ua] == 1 && (seed < 0 || a < seed)) seed = a;
-      for (std::int64_t t = 0; t < deg[ua]; ++t) {
-        const std::int64_t b = nb[2 * ua + static_cast<std::size_t>(t)];
-        if (!seen[static_cast<std::size_t>(b)]) {
-          seen[static_cast<std::size_t>(b)] = 1;
-          stack.push_back(b);
-        }
-      }
-    }
-    const std::int64_t size = static_cast<std::int64_t>(comp.size());
-    if (size < min_length) continue;
-    std::int64_t cut = -1;  // the link opened in a loop
-    if (seed < 0) {
-      seed = static_cast<std::int64_t>(s);  // (the smallest node)
-      if (deg[s] == 2) {
-        const std::int64_t e0 = nlink[2 * s], e1 = nlink[2 * s + 1];
-        cut = e0 < e1 ? e0 : e1;  // its first link in the list
-      }
-    }
-    // walk from the seed along the path
-    std::int64_t prev_link = cut, a = seed;
-    for (std::int64_t step = 0; step < size; ++step) {
-      out.nodes.push_back(a);
-      const std::size_t ua = static_cast<std::size_t>(a);
-      std::int64_t next = -1, via = -1;
-      for (std::int64_t t = 0; t < deg[ua]; ++t) {
-        const std::int64_t e = nlink[2 * ua + static_cast<std::size_t>(t)];
-        if (e != prev_link && e != cut) {
-          next = nb[2 * ua + static_cast<std::size_t>(t)];
-          via = e;
-          break;
-        }
-      }
-      if (next < 0) break;
-      prev_link = via;
-      a = next;
-    }
-    out.offsets.push_back(static_cast<std::int64_t>(out.nodes.size()));
-  }
+  chains_from_links(static_cast<std::size_t>(m), li, lj, min_length, out.nodes, out.offsets);
   return out;
 }
 

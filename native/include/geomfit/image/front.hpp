@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "geomfit/image/arcs.hpp"
+#include "geomfit/image/chains.hpp"
 #include "geomfit/image/edges.hpp"
 #include "geomfit/image/filters.hpp"
 
@@ -340,9 +341,9 @@ inline void join_walk(const std::int64_t* idx, const std::int64_t* off, std::int
 // r * w + c, each inside the (h, w) image), the links of each pixel to its four forward
 // neighbours (the same tests of the same values), the diagonal links that short-cut an
 // L-shaped pair dropped, the links listed direction by direction in raster order; then
-// junctions cut out, components, seeds and the walk as there.  Returns false (nothing
-// computed) for pixels not in raster order or outside the image: the caller runs the
-// other kernel.
+// chains_from_links (chains.hpp): junctions cut out, components, seeds and the walk.
+// Returns false (nothing computed) for pixels not in raster order or outside the image:
+// the caller runs the other kernel.
 inline bool edge_chains_sparse(const std::int64_t* rc, const double* normal, std::int64_t m, std::int64_t h,
                                std::int64_t w, double cosmax, std::int64_t min_length,
                                std::vector<std::int64_t>& nodes, std::vector<std::int64_t>& offsets) {
@@ -393,80 +394,7 @@ inline bool edge_chains_sparse(const std::int64_t* rc, const double* normal, std
       li.push_back(k);
       lj.push_back(idx[at(rc[2 * k] + 1 + DR[d], rc[2 * k + 1] + 1 + DC[d])]);
     }
-  std::vector<std::int64_t> deg(mm, 0);
-  for (std::size_t e = 0; e < li.size(); ++e) {
-    ++deg[static_cast<std::size_t>(li[e])];
-    ++deg[static_cast<std::size_t>(lj[e])];
-  }
-  std::vector<std::int64_t> ki, kj;  // junction pixels (three or more links) cut out
-  for (std::size_t e = 0; e < li.size(); ++e)
-    if (deg[static_cast<std::size_t>(li[e])] < 3 && deg[static_cast<std::size_t>(lj[e])] < 3) {
-      ki.push_back(li[e]);
-      kj.push_back(lj[e]);
-    }
-  std::vector<std::int64_t> nb(2 * mm, -1), nlink(2 * mm, -1);  // two neighbours (and link ids)
-  std::fill(deg.begin(), deg.end(), 0);
-  auto add = [&](std::int64_t a, std::int64_t b, std::int64_t e) {
-    const std::size_t s = static_cast<std::size_t>(a);
-    nb[2 * s + static_cast<std::size_t>(deg[s])] = b;
-    nlink[2 * s + static_cast<std::size_t>(deg[s])] = e;
-    ++deg[s];
-  };
-  for (std::size_t e = 0; e < ki.size(); ++e) {
-    add(ki[e], kj[e], static_cast<std::int64_t>(e));
-    add(kj[e], ki[e], static_cast<std::int64_t>(e));
-  }
-  // components from their smallest node: size and seed (the first end pixel, else the
-  // first pixel, a loop opened at its first link), walked from the seed
-  std::vector<char> seen(mm, 0);
-  std::vector<std::int64_t> stack;
-  for (std::size_t s = 0; s < mm; ++s) {
-    if (seen[s]) continue;
-    std::int64_t size = 0, seed = -1;
-    stack.assign(1, static_cast<std::int64_t>(s));
-    seen[s] = 1;
-    while (!stack.empty()) {
-      const std::int64_t a = stack.back();
-      stack.pop_back();
-      ++size;
-      const std::size_t ua = static_cast<std::size_t>(a);
-      if (deg[ua] == 1 && (seed < 0 || a < seed)) seed = a;
-      for (std::int64_t t = 0; t < deg[ua]; ++t) {
-        const std::int64_t b = nb[2 * ua + static_cast<std::size_t>(t)];
-        if (!seen[static_cast<std::size_t>(b)]) {
-          seen[static_cast<std::size_t>(b)] = 1;
-          stack.push_back(b);
-        }
-      }
-    }
-    if (size < min_length) continue;
-    std::int64_t cut = -1;
-    if (seed < 0) {
-      seed = static_cast<std::int64_t>(s);
-      if (deg[s] == 2) {
-        const std::int64_t e0 = nlink[2 * s], e1 = nlink[2 * s + 1];
-        cut = e0 < e1 ? e0 : e1;
-      }
-    }
-    std::int64_t prev_link = cut, a = seed;
-    for (std::int64_t step = 0; step < size; ++step) {
-      nodes.push_back(a);
-      const std::size_t ua = static_cast<std::size_t>(a);
-      std::int64_t next = -1, via = -1;
-      for (std::int64_t t = 0; t < deg[ua]; ++t) {
-        const std::int64_t e = nlink[2 * ua + static_cast<std::size_t>(t)];
-        if (e != prev_link && e != cut) {
-          next = nb[2 * ua + static_cast<std::size_t>(t)];
-          via = e;
-          break;
-        }
-      }
-      if (next < 0) break;
-      prev_link = via;
-      a = next;
-    }
-    offsets.push_back(static_cast<std::int64_t>(nodes.size()));
-  }
+  chains_from_links(mm, li, lj, min_length, nodes, offsets);
   return true;
 }
 
