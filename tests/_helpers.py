@@ -68,3 +68,16 @@ def unit_distance(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
     v = v / np.linalg.norm(v, axis=-1, keepdims=True)
     return np.minimum(np.linalg.norm(u - v, axis=-1), np.linalg.norm(u + v, axis=-1))
+
+
+def numpy_and_native(fn, *args, **kw):
+    """``(reference, fast)``: ``fn(*args, **kw)`` with the detector's native kernels off
+    (their NumPy references, ``geomfit.image._kernels.set_native(False)``), then on."""
+    from geomfit.image import _kernels
+
+    was = _kernels.set_native(False)
+    try:
+        ref = fn(*args, **kw)
+    finally:
+        _kernels.set_native(was)
+    return ref, fn(*args, **kw)

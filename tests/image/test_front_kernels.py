@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _helpers import numpy_and_native
 from geomfit.image import _front_kernels, _kernels
 from geomfit.image.detect.arcs import _turnings, split_arcs
 from geomfit.image.detect.chains import edge_chains
@@ -19,13 +20,7 @@ pytestmark = pytest.mark.skipif(_kernels.native() is None or not hasattr(_kernel
                                 reason="no native front-end kernels in this build")
 
 
-def _both(fn, *args, **kw):
-    was = _kernels.set_native(False)
-    try:
-        ref = fn(*args, **kw)
-    finally:
-        _kernels.set_native(was)
-    return ref, fn(*args, **kw)
+_both = numpy_and_native  # (the NumPy reference, then the kernel)
 
 
 def _same_arcs(a, b):

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from _helpers import numpy_and_native
 from geomfit.image import _kernels
 from geomfit.image.detect.chains import edge_chains, edge_chains_numpy
 from geomfit.image.detect.conics import on_conic, on_conic_at, on_conic_numpy
@@ -30,13 +31,7 @@ def _gradients(img, sigma=1.5):
     return np.hypot(gx, gy), gx, gy
 
 
-def _both(fn, *args, **kw):
-    was = _kernels.set_native(False)
-    try:
-        ref = fn(*args, **kw)
-    finally:
-        _kernels.set_native(was)
-    return ref, fn(*args, **kw)
+_both = numpy_and_native  # (the NumPy reference, then the kernel)
 
 
 def _same_edges(a, b):
