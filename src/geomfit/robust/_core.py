@@ -16,7 +16,7 @@ import numpy as np
 from .. import _native
 from ..errors import ShapeError, Status
 from . import _notes
-from .estimators import estimator_for
+from .estimators import MinimalSolverEstimator, estimator_for
 from .options import SCORINGS, RobustOptions, resolve_cached
 from .result import STOP_REASONS, RobustFit
 
@@ -607,10 +607,14 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
 
     final = _reshape_fit(final, bshape)
     reason_out = reasons.reshape(bshape) if bshape else str(reasons[0])
+    # what est.describe needs, run lazily (RobustFit.plane_inliers / message): the points,
+    # copied only when they are the caller's array and the estimator describes anything
+    # (the generic no-op keeps no copy: a large conic batch is not held twice)
+    keep = xf
+    if x is data and type(est).describe is not MinimalSolverEstimator.describe:
+        keep = xf.copy()
     extra = {"notes": notes.reshape(bshape) if bshape else notes[0], "options": o,
-             # what est.describe needs, run lazily (RobustFit.plane_inliers / message);
-             # the points copied only when they are the caller's array
-             "describe": (est.describe, xf if x is not data else xf.copy(), t, ok & found)}
+             "describe": (est.describe, keep, t, ok & found)}
     if wts is not None:
         extra["weights"] = wts.reshape(bshape + (npts,))
     return RobustFit(

@@ -66,7 +66,7 @@ def homography_dlt(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     # more at m = 1000, and the normalized rows keep its condition moderate)
     _, v = np.linalg.eigh(np.swapaxes(rows, -1, -2) @ rows)
     hn = v[..., :, 0].reshape(rows.shape[:-2] + (3, 3))
-    h = np.linalg.solve(t2, hn @ t1)
+    h = _unnormalize(t2) @ hn @ t1
     with np.errstate(divide="ignore", invalid="ignore"):
         return h / np.linalg.norm(h, axis=(-2, -1), keepdims=True)
 
@@ -179,6 +179,15 @@ def _dominant_plane(x: np.ndarray, threshold: float, seed: int) -> np.ndarray:
 
 
 def _unnormalize(t: np.ndarray) -> np.ndarray:
-    """The inverse of the similarity ``t`` of :func:`_hartley` (in closed form)."""
-    s = t[0, 0]
-    return np.array([[1.0 / s, 0.0, -t[0, 2] / s], [0.0, 1.0 / s, -t[1, 2] / s], [0.0, 0.0, 1.0]])
+    """The inverses (..., 3, 3) of the similarities ``t`` of :func:`_hartley`, in closed
+    form (no solve: nothing to raise for a degenerate scale)."""
+    s = t[..., 0, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / s
+    out = np.zeros(t.shape)
+    out[..., 0, 0] = inv
+    out[..., 1, 1] = inv
+    out[..., 0, 2] = -t[..., 0, 2] * inv
+    out[..., 1, 2] = -t[..., 1, 2] * inv
+    out[..., 2, 2] = 1.0
+    return out
