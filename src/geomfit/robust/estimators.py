@@ -14,7 +14,10 @@ everything model specific; the loop calls these hooks and nothing else:
   candidates, ``(C, n) x (N, d) -> (C, N)``;
 * ``refit_u(prepared, weights, method, u0)``: a refit of some points by a registered method
   (local optimization, the influence bound);
-* ``refit(x, weights, method, u0)``: the final fit through :func:`geomfit.fit`.
+* ``refit(x, weights, method, u0)``: the final fit through :func:`geomfit.fit`;
+* ``describe(x, threshold)``: a note on the final consensus set for
+  :attr:`RobustFit.message` and the inliers it concerns (the fundamental matrix: a
+  dominant plane), run lazily when the message is read.
 
 :class:`MinimalSolverEstimator` implements all but ``solve`` for any
 :class:`~geomfit.Model`, generically: the residual is the Sampson distance
