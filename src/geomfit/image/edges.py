@@ -23,7 +23,7 @@ import numpy as np
 
 from . import _front_kernels, _kernels, _ndi
 
-__all__ = ["EdgePoints", "noise_level", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
+__all__ = ["EdgePoints", "noise_level", "gradient_noise", "edge_points", "edge_chains", "join_chains", "split_arcs", "Arcs"]
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,21 @@ def noise_level(gray: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
+def gradient_noise(noise: float, sigma: float, high: float, noise_high: float,
+                   limited_above: float | None = None) -> float:
+    """The standard deviation of the gradient's noise at ``sigma`` for image noise
+    ``noise`` (``noise / (sqrt(8 pi) sigma^2)``) where it raises the high threshold
+    (``noise_high`` times it above ``high``) and, with ``limited_above``, above that
+    too; else 0 (not noise-limited).  :func:`edge_points`'s ``grad_noise``, known before
+    its edges."""
+    gstd = noise / (np.sqrt(8.0 * np.pi) * sigma * sigma)
+    if noise_high * gstd <= high:
+        return 0.0  # not noise-limited
+    if limited_above is not None and noise_high * gstd <= limited_above:
+        return 0.0  # thresholds raised, but not noise-limited by the reference
+    return float(gstd)
+
+
 def edge_points(
     gray: np.ndarray, sigma: float = 1.5, low: float = 0.01, high: float = 0.02, border: int = 2,
     noise: float | str | None = None, limited_above: float | None = None, *,
@@ -141,9 +156,7 @@ def edge_points(
             nz = float(noise)
             if not (np.isfinite(nz) and nz >= 0):
                 raise ValueError(f"noise must be a non-negative number, 'auto' or None, got {noise!r}")
-        gstd = nz / (np.sqrt(8.0 * np.pi) * sigma * sigma)
-        if noise_high * gstd <= high:
-            gstd = 0.0  # not noise-limited
+        gstd = gradient_noise(nz, sigma, high, noise_high)
         low, high = max(low, noise_low * gstd), max(high, noise_high * gstd)
         if limited_above is not None and noise_high * gstd <= limited_above:
             gstd = 0.0  # thresholds raised, but not noise-limited by the reference

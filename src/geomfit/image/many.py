@@ -44,7 +44,10 @@ def parallel_map(fn: Callable, items: list, n_jobs: int | None = None, **kw: Any
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
 
-    with ProcessPoolExecutor(max_workers=n) as pool:
+    from .detect.pipeline import one_thread
+
+    # (the workers fill the cores: each detects in its own thread only)
+    with ProcessPoolExecutor(max_workers=n, initializer=one_thread) as pool:
         yield from pool.map(partial(fn, **kw), items, chunksize=1)
 
 

@@ -277,6 +277,9 @@ class DetectorParams:
     max_pair_fits: int = _bounds(50_000, "count", "budget of arc-pair union fits per pass; beyond it the "
                                  "pairs with the most points, with a DetectorBudgetWarning")
     chunk: int = _bounds(4096, "count", "candidates per chunk in the batched tests (bounds memory)")
+    overlap_pixels: int = _bounds(4_000_000, "count", "images up to this many pixels compute the fine "
+                                  "pass's edges, chains and arcs in a second thread while the main scale "
+                                  "runs (the same result, sooner; 0: one thread)")
 
     # ----------------------------------------------------------------- methods
     def __post_init__(self):
@@ -311,7 +314,7 @@ class DetectorParams:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InvalidParameterError(f"{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("low", "high", "min_support", "max_residual", "min_axis_ratio"):
+        for name in ("low", "high", "min_support", "max_residual", "min_axis_ratio", "overlap_pixels"):
             if getattr(self, name) < 0:
                 raise InvalidParameterError(f"{name} must be non-negative, got {getattr(self, name)!r}")
         if self.max_axis is not None and not (isinstance(self.max_axis, (int, float))
