@@ -5,6 +5,8 @@ of the thread count (issue 21)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -39,14 +41,20 @@ def _arc(seed=0, n_in=80, n_out=120, sigma=0.3):
     return pts, np.r_[np.ones(n_in, bool), np.zeros(n_out, bool)]
 
 
-def test_clean_fundamental_same_inliers():
+@pytest.mark.parametrize("trim", [math.inf, 3.0])
+def test_clean_fundamental_same_inliers(trim):
     """Small noise, 30% clutter: both loops find the same inliers (the true ones) and
-    the same F to the accuracy of the data."""
+    the same F to the accuracy of the data.  At this threshold (5 sigma) the 3-sigma trim
+    of step 7 acts: it may drop a true inlier of the Gaussian's tail (0.27% of them)."""
     _, d, truth = _two_planes(sigma=0.1)
-    r = {b: geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=0.5, rng=1, backend=b)
+    r = {b: geomfit.ransac_fundamental(d[:, :2], d[:, 2:], threshold=0.5, rng=1, backend=b,
+                                       trim_sigmas=trim)
          for b in BACKENDS}
     assert np.array_equal(r["numpy"].inliers, r["native"].inliers)
-    assert np.array_equal(r["native"].inliers, truth)
+    if trim == math.inf:
+        assert np.array_equal(r["native"].inliers, truth)
+    else:
+        assert not (r["native"].inliers & ~truth).any() and r["native"].n_inliers >= truth.sum() - 2
     for b in BACKENDS:
         assert r[b].stop_reason == "converged" and r[b].ok
     u1, u2 = r["numpy"].u, r["native"].u

@@ -369,6 +369,57 @@ def _bounded_influence(est, x, prep, mask, t, o: RobustOptions, u0):
     return mask, w, u_c
 
 
+#: rounds of :func:`_sigma_trim` at most
+TRIM_ROUNDS = 8
+
+
+def _sigma_trim(est, xf, masks, wts, final, found, refit_fn, method, start_of, t: float, k: float, gate: float):
+    """Step 7 of :func:`ransac`: where the threshold ``t`` is loose for the data's noise
+    (``t >= gate * sigma_hat``, ``sigma_hat`` that of the final fit), the inliers whose
+    studentized residual ``|d_a| / sqrt(1 - w_a h_a)`` (leverages under the current fit,
+    ``w_a`` the weights of the bounded-influence step, else 1) exceeds ``k * sigma_hat``
+    are dropped and the problem refitted with ``method`` (weights kept on the points
+    that stay), until none is, at most :data:`TRIM_ROUNDS` times; never below
+    ``2 * sample_size`` inliers.
+
+    Why: a match within ``t`` of the fit may be a gross error the fit passed close to
+    (a high-leverage point pulls the fit toward itself, so its own residual understates
+    its error by ``1 - h_a``; Cook & Weisberg 1982, Residuals and influence in
+    regression, for the studentized residual; Baarda's data snooping judges each
+    observation by it at a fixed number of standard deviations).  At a threshold near
+    3 sigma_hat the hard threshold already does this, and the gate leaves such fits
+    alone (docs/robust.md, "kusvod2 at 2 px": at 1 px unchanged or better, at 2-4 px
+    the validation error of the pairs where a few such matches steer F is halved).
+
+    Returns ``(masks, wts, final)``, the refitted problems' rows changed only.
+    """
+    min_points = 2 * int(est.sample_size)
+    # (sigma_hat of the fit before the trim, kept: re-estimated on the trimmed set it
+    # shrinks with each round, by 1.3% for Gaussian residuals cut at 3 sigma, and the
+    # rounds would eat into the inliers)
+    sig = np.asarray(final.sigma, dtype=float).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        act = np.asarray(final.ok).reshape(-1) & found & (sig > 0) & (t >= gate * sig)
+    for _ in range(TRIM_ROUNDS):
+        act = act & np.asarray(final.ok).reshape(-1)
+        if not act.any():
+            break
+        h = _leverages(est.model, xf, final)
+        if wts is not None:
+            h = h * wts
+        with np.errstate(all="ignore"):
+            g = np.abs(final.residuals) / np.sqrt(np.clip(1.0 - h, 1e-12, None))
+            drop = masks & act[:, None] & (g > k * sig[:, None])  # (NaN: not dropped)
+        drop &= ((masks & ~drop).sum(axis=-1) >= min_points)[:, None]
+        if not drop.any():
+            break
+        masks = masks & ~drop
+        if wts is not None:
+            wts = np.where(masks, wts, 0.0)
+        final = refit_fn(est, xf, masks, method, start_of(final), weights=wts)
+    return masks, wts, final
+
+
 # --- the public loop ---------------------------------------------------------------------------
 
 
@@ -428,6 +479,14 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
        planes has leverage 0.4-0.7 and drags F; measured (N = 300, sigma 1, threshold 3,
        200 trials) RMS error 1.21 / 1.45 x KCR at 30 / 50% clutter without this step,
        1.08 / 1.07 with it (EFNS on the true inliers: 1.02 / 0.96).
+    7. **Trim** (``trim_sigmas``, finite: the fundamental matrix's default 3; generic
+       off): where the threshold is loose for the noise the final fit shows (``t >=
+       trim_gate * sigma_hat``), the inliers whose studentized residual exceeds
+       ``trim_sigmas * sigma_hat`` are dropped and the fit repeated
+       (:func:`_sigma_trim`).  Why: kusvod2 at 2 px, median validation error 0.663 ->
+       0.551 px (USAC_MAGSAC 0.566), at 1 px 0.552 -> 0.550; two-planes scene at 5 sigma
+       and 50% clutter 1.29 -> 1.12 x KCR, at 3 sigma unchanged (docs/robust.md, "The
+       3-sigma trim").
 
     Parameters
     ----------
@@ -444,7 +503,8 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         The settings (every field documented there, with its unit); unset fields take
         the model's defaults (``model.options``), then the generic ones.
     backend : {"auto", "native", "numpy"}
-        Where steps 0-5 and the bounded-influence step run.  ``"auto"``: the compiled
+        Where steps 0-5 and the bounded-influence step run (the final refit and the trim
+        are the same for both).  ``"auto"``: the compiled
         consensus loop (``_core.robust_consensus``: the same algorithm, every refit on the
         methods' native kernels, ~10-40x faster) for the built-in conic and
         fundamental-matrix estimators when every method the options name has a native
@@ -583,6 +643,9 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
         masks, changed = update(final, masks)
         if np.any(changed):
             final = refit_fn(est, xf, masks, method, start_of(final))
+    if math.isfinite(float(o.trim_sigmas)):  # (7.)
+        masks, wts, final = _sigma_trim(est, xf, masks, wts, final, found, refit_fn, method, start_of, t,
+                                        float(o.trim_sigmas), float(o.trim_gate))
     ok = np.asarray(final.ok)
     fst = np.asarray(final.status).reshape(p)
     refit_bad = found & ~ok

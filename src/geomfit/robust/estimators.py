@@ -494,12 +494,16 @@ class FundamentalEstimator(MinimalSolverEstimator):
       0.661 at 2 px.  On the two-planes scene (N = 300, threshold 3 sigma, 200 trials)
       the RMS error moved by at most 1% (1.073 -> 1.084 and 1.099 -> 1.100 x KCR at
       30 / 50% clutter).
+    * ``trim_sigmas = 3``: where the threshold is loose for the noise (``t >= 3.2
+      sigma_hat``), inliers beyond 3 sigma_hat in studentized residual are dropped
+      (step 7 of :func:`geomfit.robust.ransac`): kusvod2 at 2 px 0.663 -> 0.551 px
+      (mean over 20 seeds; USAC_MAGSAC 0.566), 1 px unchanged (docs/robust.md).
     """
 
     options = RobustOptions(
         lo_method="fns", lo_max_iter=2, small_lo_method="direct", small_lo_max=140,
         core_method="direct", influence=3.0, influence_rounds=1, leverage=True, sample_efficiency=0.5,
-        min_trials=MIN_TRIALS_F, score_scale=1.5,
+        min_trials=MIN_TRIALS_F, score_scale=1.5, trim_sigmas=3.0,
     )
 
     def __init__(self, model, solver: str = "7pt", lo_method: str | None = None,

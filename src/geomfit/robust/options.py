@@ -112,6 +112,15 @@ class RobustOptions:
         Rounds of the bounded-influence step after its weighted fit: the inliers re-chosen
         by deletion residuals under that fit, the weights recomputed, the fit repeated
         (fundamental matrix 1; generic 0).
+    trim_sigmas : float (sigmas) or None
+        After the final fit, the inliers whose studentized residual ``|d_a| / sqrt(1 -
+        h_a)`` (leverages ``h_a`` under that fit) exceeds this many times the fit's
+        ``sigma_hat`` are dropped and the fit repeated, until none is (fundamental
+        matrix 3; ``math.inf``: off); only where ``threshold >= trim_gate * sigma_hat``.
+    trim_gate : float (ratio)
+        The trim acts only where the threshold is at least this many times the final
+        fit's ``sigma_hat`` (fundamental matrix 3.2): a threshold loose for the data's
+        noise.
     core_method : str
         Registered method of the influence bound's core fit (fundamental matrix
         ``direct``; default ``lo_method``).
@@ -155,6 +164,8 @@ class RobustOptions:
     influence: float | None = None
     influence_min_dof: int | None = None
     influence_rounds: int | None = None
+    trim_sigmas: float | None = None
+    trim_gate: float | None = None
     core_method: str | None = None
     core_tol: float | None = None
     rng: Any = None
@@ -204,7 +215,7 @@ GENERIC = RobustOptions(
     lo_support=0.5, small_lo_max=0, small_lo_max_iter=50, preempt_min_points=300,
     preempt_points=100, preempt_keep=8, significance=True, significance_band=5.0,
     refit=True, final_rounds=2, leverage=False, influence=math.inf, influence_min_dof=20,
-    influence_rounds=0, core_tol=1e-6,
+    influence_rounds=0, core_tol=1e-6, trim_sigmas=math.inf, trim_gate=3.2,
 )
 
 _NAMES = frozenset(f.name for f in fields(RobustOptions))
@@ -329,6 +340,8 @@ def _validate(o: RobustOptions) -> None:
     _positive(o.significance_band, "significance_band must be a number > 0, got {value!r}")
     _positive(o.core_tol, "core_tol must be a number > 0, got {value!r}")
     _positive(o.influence, "influence must be a number > 0 or None, got {value!r}", allow_inf=True)
+    _positive(o.trim_sigmas, "trim_sigmas must be a number > 0, got {value!r}", allow_inf=True)
+    _positive(o.trim_gate, "trim_gate must be a number > 0, got {value!r}")
     for name in ("lo_method", "final_method", "core_method", "small_lo_method"):
         v = getattr(o, name)
         if v is not None:
