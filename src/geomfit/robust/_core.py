@@ -453,8 +453,8 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     4. **Adaptive stopping**: after each improvement the number of trials needed is
        ``log(1 - confidence) / log(1 - eta w^s)``, ``w`` the best model's inlier ratio,
        ``eta = sample_efficiency`` (Fischler & Bolles 1981, Random sample consensus);
-       the loop stops when that many (at least ``min_trials``, at most ``max_trials``)
-       samples have been drawn.
+       the loop stops when that many (at least ``min_trials`` and ``min_work / N``, at
+       most ``max_trials``) samples have been drawn.
     5. **Chance-consensus test** (``significance``): the best model is accepted only
        if the number of its points within ``t`` is improbable for unstructured clutter
        (among the points within ``significance_band * t``, a fraction
@@ -545,6 +545,9 @@ def ransac(model, data, options: RobustOptions | None = None, *, backend: str = 
     npts = x.shape[-2]
     p = math.prod(bshape)
     xf = x.reshape(p, npts, d)
+    work = int(o.min_work) // max(npts, 1)
+    if work > int(o.min_trials):  # (small problems: at least min_work point evaluations)
+        o = o.replace(min_trials=min(work, int(o.max_trials)))
     n = gmodel.n
     influence = math.isfinite(float(o.influence))
     backend = _native.check_backend(backend)

@@ -448,6 +448,12 @@ class ConicEstimator(MinimalSolverEstimator):
 #: ratio the adaptive count alone stops after one batch, often in a near-planar local
 #: optimum (kusvod2, threshold 1 px: median validation error 0.89 -> 0.71 px)
 MIN_TRIALS_F = 100
+#: default ``min_work`` of the fundamental matrix (point evaluations): on small near-planar
+#: pairs the count of ``MIN_TRIALS_F`` still stops before a sample with two off-plane
+#: inliers comes (kusvod2, 40 seeds: ``box`` at 1 px 90 px validation error in 6 runs ->
+#: 0, ``valbonne`` at 2 px 2.2-28.7 px in 4 -> 0, at 1 px 16 -> 5; docs/robust.md); at
+#: N = 1000 it asks for no more trials than ``MIN_TRIALS_F``
+MIN_WORK_F = 60_000
 
 
 class FundamentalEstimator(MinimalSolverEstimator):
@@ -503,7 +509,7 @@ class FundamentalEstimator(MinimalSolverEstimator):
     options = RobustOptions(
         lo_method="fns", lo_max_iter=2, small_lo_method="direct", small_lo_max=140,
         core_method="direct", influence=3.0, influence_rounds=1, leverage=True, sample_efficiency=0.5,
-        min_trials=MIN_TRIALS_F, score_scale=1.5, trim_sigmas=3.0,
+        min_trials=MIN_TRIALS_F, score_scale=1.5, trim_sigmas=3.0, min_work=MIN_WORK_F,
     )
 
     def __init__(self, model, solver: str = "7pt", lo_method: str | None = None,

@@ -51,6 +51,11 @@ class RobustOptions:
         Probability of drawing at least one all-inlier sample (adaptive stopping).
     min_trials, max_trials : int (samples)
         Bounds on the number of minimal samples drawn (fundamental matrix: at least 100).
+    min_work : int (point evaluations)
+        The loop runs at least ``min_work / N`` trials on a problem of ``N`` points
+        (more than ``min_trials`` only for small problems, whose trials are cheap):
+        near a dominant plane the adaptive count stops before the rare samples off the
+        plane come (fundamental matrix 60000; generic 0).
     batch_size : int (samples), optional
         Samples per batch; default ``first_batch`` first, then the trials still needed,
         at most doubling, at most ``max_batch``.
@@ -136,6 +141,7 @@ class RobustOptions:
     scoring: str | None = None
     confidence: float | None = None
     min_trials: int | None = None
+    min_work: int | None = None
     max_trials: int | None = None
     batch_size: int | None = None
     first_batch: int | None = None
@@ -215,7 +221,7 @@ GENERIC = RobustOptions(
     lo_support=0.5, small_lo_max=0, small_lo_max_iter=50, preempt_min_points=300,
     preempt_points=100, preempt_keep=8, significance=True, significance_band=5.0,
     refit=True, final_rounds=2, leverage=False, influence=math.inf, influence_min_dof=20,
-    influence_rounds=0, core_tol=1e-6, trim_sigmas=math.inf, trim_gate=3.2,
+    influence_rounds=0, core_tol=1e-6, trim_sigmas=math.inf, trim_gate=3.2, min_work=0,
 )
 
 _NAMES = frozenset(f.name for f in fields(RobustOptions))
@@ -316,7 +322,7 @@ def _validate(o: RobustOptions) -> None:
         conf = math.nan
     if not (0.0 < conf < 1.0):
         raise InvalidParameterError(f"confidence must be in (0, 1), got {o.confidence!r}")
-    for name, low in (("max_trials", 1), ("min_trials", 0), ("first_batch", 1), ("max_batch", 1),
+    for name, low in (("max_trials", 1), ("min_trials", 0), ("min_work", 0), ("first_batch", 1), ("max_batch", 1),
                       ("lo_iterations", 0), ("lo_max_iter", 1), ("lo_steps", 0),
                       ("small_lo_max", 0), ("small_lo_max_iter", 1), ("preempt_min_points", 0),
                       ("preempt_points", 1), ("preempt_keep", 1), ("final_rounds", 0),
