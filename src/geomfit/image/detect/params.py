@@ -277,7 +277,7 @@ class DetectorParams:
     max_pair_fits: int = _bounds(50_000, "count", "budget of arc-pair union fits per pass; beyond it the "
                                  "pairs with the most points, with a DetectorBudgetWarning")
     chunk: int = _bounds(4096, "count", "candidates per chunk in the batched tests (bounds memory)")
-    overlap_pixels: int = _bounds(4_000_000, "count", "images up to this many pixels compute the fine "
+    overlap_pixels: int = _bounds(2_500_000, "count", "images up to this many pixels compute the fine "
                                   "pass's edges, chains and arcs in a second thread while the main scale "
                                   "runs (the same result, sooner; 0: one thread)")
 
