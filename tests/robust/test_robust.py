@@ -630,7 +630,8 @@ def test_kusvod2_near_planar_pairs_at_a_tight_threshold(kusvod_dir, bench_robust
     """``box`` (165 of its ~200 inliers on one plane) and ``valbonne`` at 1 px: MSAC at the
     inlier threshold preferred a wrong F through the plane (95 / 29 px validation error
     in most seeds); scoring at 1.5 x the threshold (``score_scale``) finds the right one in
-    most (20 seeds: 17 / 18 of 20 below 3 px with either loop)."""
+    most (20 seeds: 17 / 18 of 20 below 3 px with either loop), and with at least 60000
+    point evaluations (``min_work``) in 19-20 of 20."""
     kusvod_pair, sym_epipolar_rms = bench_robust.kusvod_pair, bench_robust.sym_epipolar_rms
 
     for name, bound in (("box", 3.0), ("valbonne", 3.0)):
@@ -641,7 +642,25 @@ def test_kusvod2_near_planar_pairs_at_a_tight_threshold(kusvod_dir, bench_robust
         errs = [sym_epipolar_rms(geomfit.ransac_fundamental(x1, x2, threshold=1.0, rng=s,
                                                             backend=backend).fit.F, v1, v2)
                 for s in range(20)]
-        assert sum(e < bound for e in errs) >= 15 and np.median(errs) < bound, (name, errs)
+        assert sum(e < bound for e in errs) >= 18 and np.median(errs) < bound, (name, errs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["numpy", "native"])
+def test_kusvod2_loose_threshold(kusvod_dir, bench_robust, backend):
+    """At 2 px the median over the 16 pairs was 0.66-0.67 px (1 px: 0.55-0.57): a few
+    matches 1-2 px off the true F with high leverage steered the small sets; the 3-sigma
+    trim (``trim_sigmas``) takes them out: 0.54-0.58 px (seeds 0-2, either loop; USAC_MAGSAC
+    0.566)."""
+    pairs = [bench_robust.kusvod_pair(kusvod_dir, n) for n in bench_robust.KUSVOD_CONSISTENT]
+    pairs = [p for p in pairs if p is not None]
+    if len(pairs) < 16:
+        pytest.skip("kusvod2 pairs absent")
+    rms = bench_robust.sym_epipolar_rms
+    for seed in range(3):
+        med = np.median([rms(geomfit.ransac_fundamental(x1, x2, threshold=2.0, rng=seed, backend=backend).fit.F,
+                             v1, v2) for x1, x2, v1, v2 in pairs])
+        assert med < 0.60, (seed, med)
 
 
 def test_conic_closed_form_sampson_matches_the_embedding():
