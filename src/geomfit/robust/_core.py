@@ -388,10 +388,12 @@ def _sigma_trim(est, xf, masks, wts, final, found, refit_fn, method, start_of, t
     regression, for the studentized residual; Baarda's data snooping judges each
     observation by it at a fixed number of standard deviations).  At a threshold near
     3 sigma_hat the hard threshold already does this, and the gate leaves such fits
-    alone (docs/robust.md, "kusvod2 at 2 px": at 1 px unchanged or better, at 2-4 px
-    the validation error of the pairs where a few such matches steer F is halved).
+    alone (docs/robust.md, "The 3-sigma trim": at 1 px unchanged, at 2-4 px the
+    validation error of the pairs where a few such matches steer F is halved).
 
-    Returns ``(masks, wts, final)``, the refitted problems' rows changed only.
+    Returns ``(masks, wts, final)``: the masks and weights of the trimmed problems
+    changed; ``final`` refitted as a batch when any problem was trimmed (the others from
+    their own fit: the same inliers, the fit to the last digits).
     """
     min_points = 2 * int(est.sample_size)
     # (sigma_hat of the fit before the trim, kept: re-estimated on the trimmed set it

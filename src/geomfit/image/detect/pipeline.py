@@ -8,8 +8,10 @@ detected ellipses and the edges and arcs of the main scale.
 
 The finer scale's front does not depend on what the main scale finds (only its back
 does, through the points already explained), so for images of up to
-``overlap_pixels`` it runs in a second thread while the main scale runs (the native
-kernels release the GIL); the result is the same as one after the other.
+``overlap_pixels`` its edge stage (one native call that releases the GIL) runs in a
+second thread while the main scale runs; the result is the same as one after the
+other (its chains and arcs, Python, stay in the main thread: in the second one they
+contend for the GIL).
 """
 
 from __future__ import annotations
