@@ -443,7 +443,20 @@ def _homography_cost_fast(xn: np.ndarray, w: np.ndarray, f0: float) -> np.ndarra
     m[:, 2, :, 2, :] = sm3[:, 3]
     _, v, _ = safe_eigh(sym(m.reshape(pn, 9, 9)))
     h = v[..., :, 0].reshape(-1, 3, 3)
-    hc = h[:, None]  # (P, 1, 3, 3)
+    q, _, okw = homography_sampson_terms(h[:, None], x, y, xp, yp, f0)  # (h: (P, 1, 3, 3))
+    q = np.where(okw & (w > 0), q, 0.0)
+    return np.sum(w * q, axis=-1)
+
+
+def homography_sampson_terms(hc: np.ndarray, x, y, xp, yp, f0: float):
+    """The squared Sampson distances ``q = e^T (T T^T)^-1 e`` of the matches ``(x, y) <->
+    (x', y')`` to the homographies ``hc`` (..., 3, 3, broadcast against the points' shape:
+    ``h[:, None]`` for (P, N) points), in coordinates scaled by ``f0`` (``p = (x, y, f0)``),
+    ``e = (-f0 (h_2, p) + y' (h_3, p), f0 (h_1, p) - x' (h_3, p))`` the two transfer
+    residuals and ``T`` their derivatives in ``(x, y, x', y')``.  Returns ``q``, the
+    determinant of ``T T^T`` and where its inverse is finite (``q`` is meaningless
+    elsewhere).  Used by :func:`homography_sampson_cost` and
+    :func:`geomfit.robust.planes.homography_distances`."""
     hp0 = hc[..., 0, 0] * x + hc[..., 0, 1] * y + f0 * hc[..., 0, 2]
     hp1 = hc[..., 1, 0] * x + hc[..., 1, 1] * y + f0 * hc[..., 1, 2]
     hp2 = hc[..., 2, 0] * x + hc[..., 2, 1] * y + f0 * hc[..., 2, 2]
@@ -460,9 +473,8 @@ def _homography_cost_fast(xn: np.ndarray, w: np.ndarray, f0: float) -> np.ndarra
     det = s00 * s11 - s01 * s01
     with np.errstate(divide="ignore", invalid="ignore"):
         q = (s11 * e1 * e1 - 2.0 * s01 * e1 * e2 + s00 * e2 * e2) / det
-        okw = np.isfinite(s11 / det) & np.isfinite(s01 / det) & np.isfinite(s00 / det)
-    q = np.where(okw & (w > 0), q, 0.0)
-    return np.sum(w * q, axis=-1)
+        ok = np.isfinite(s11 / det) & np.isfinite(s01 / det) & np.isfinite(s00 / det)
+    return q, det, ok
 
 
 def _homography_cost_general(xn, w, cov, f0: float, reweight: int) -> np.ndarray:

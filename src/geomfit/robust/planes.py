@@ -105,26 +105,14 @@ def homography_four_point(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
 def homography_distances(h: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """Sampson distances (K, N) of the matches ``x1``, ``x2`` (N, 2) to the homographies
     ``h`` (K, 3, 3): ``sqrt(e^T (J J^T)^-1 e)`` with ``e`` the two transfer residuals
-    ``(h_1 p - x' h_3 p, h_2 p - y' h_3 p)``, ``p = (x, y, 1)``, and ``J`` their
-    derivatives in ``(x, y, x', y')`` (inf where undefined)."""
-    x, y = x1[:, 0], x1[:, 1]
-    xp, yp = x2[:, 0], x2[:, 1]
-    hh = h[:, :, :, None]  # (K, 3, 3, 1)
-    hp = hh[:, :, 0] * x + hh[:, :, 1] * y + hh[:, :, 2]  # (K, 3, N)
-    e1 = hp[:, 0] - xp * hp[:, 2]
-    e2 = hp[:, 1] - yp * hp[:, 2]
-    j10 = hh[:, 0, 0] - xp * hh[:, 2, 0]
-    j11 = hh[:, 0, 1] - xp * hh[:, 2, 1]
-    j20 = hh[:, 1, 0] - yp * hh[:, 2, 0]
-    j21 = hh[:, 1, 1] - yp * hh[:, 2, 1]
-    w2 = hp[:, 2] ** 2  # (the x', y' derivatives: -h_3 p on the diagonal)
-    s11 = j10 * j10 + j11 * j11 + w2
-    s22 = j20 * j20 + j21 * j21 + w2
-    s12 = j10 * j20 + j11 * j21
-    det = s11 * s22 - s12 * s12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = (s22 * e1 * e1 - 2.0 * s12 * e1 * e2 + s11 * e2 * e2) / det
-    q = np.where(np.isfinite(q) & (det > 0), np.maximum(q, 0.0), np.inf)
+    (rows of ``x' x h p = 0``, ``p = (x, y, 1)``) and ``J`` their derivatives in ``(x, y,
+    x', y')`` (:func:`geomfit.two_view.homography_sampson_terms` with ``f0 = 1``; inf
+    where undefined)."""
+    from ..two_view import homography_sampson_terms
+
+    with np.errstate(all="ignore"):
+        q, det, ok = homography_sampson_terms(h[:, None], x1[:, 0], x1[:, 1], x2[:, 0], x2[:, 1], 1.0)
+    q = np.where(ok & np.isfinite(q) & (det > 0), np.maximum(q, 0.0), np.inf)
     return np.sqrt(q)
 
 
