@@ -156,10 +156,10 @@ def edge_points(
             nz = float(noise)
             if not (np.isfinite(nz) and nz >= 0):
                 raise ValueError(f"noise must be a non-negative number, 'auto' or None, got {noise!r}")
-        gstd = gradient_noise(nz, sigma, high, noise_high)
-        low, high = max(low, noise_low * gstd), max(high, noise_high * gstd)
-        if limited_above is not None and noise_high * gstd <= limited_above:
-            gstd = 0.0  # thresholds raised, but not noise-limited by the reference
+        raised = gradient_noise(nz, sigma, high, noise_high)
+        # (the thresholds raised, but not noise-limited by the reference limited_above)
+        gstd = gradient_noise(nz, sigma, high, noise_high, limited_above)
+        low, high = max(low, noise_low * raised), max(high, noise_high * raised)
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), (h, w), gstd, sigma)
     if h < 2 * border + 3 or w < 2 * border + 3:
         return empty

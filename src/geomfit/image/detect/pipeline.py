@@ -1,7 +1,6 @@
 """The detector as a list of stages (:func:`run`): at one scale the front (edges,
 chains, measured arcs: :func:`scale_front`) and the back (hypotheses, evidence,
-refinement and merge: :func:`scale_back`); :func:`detect_at` is the two in a row, and
-:func:`fine_pass` the finer scale.
+refinement and merge: :func:`scale_back`), and :func:`fine_pass` the finer scale.
 
 In: a gray image and :class:`~geomfit.image.detect.params.DetectorParams`.  Out: the
 detected ellipses and the edges and arcs of the main scale.
@@ -33,7 +32,7 @@ from .merge import similar
 from .params import DetectorParams
 from .passes import grow_and_fit
 
-__all__ = ["run", "detect_at", "scale_edges", "scale_front", "scale_back", "fine_pass", "resolved", "Front",
+__all__ = ["run", "scale_edges", "scale_front", "scale_back", "fine_pass", "resolved", "Front",
            "one_thread"]
 
 #: set in worker processes that already use every core (:func:`one_thread`)
@@ -138,13 +137,14 @@ def run(gray: np.ndarray, p: DetectorParams, keep: bool = True) -> tuple[list, E
         object.__setattr__(q, "noise", noise_level(np.asarray(gray, dtype=float)))
         p = q
     fine_sigma = p.sigma * p.fine_scale
+    wants_fine = p.fine and p.fine_scale > 0
     pending = None
-    if (p.fine and p.fine_scale > 0 and gray.size <= p.overlap_pixels and not _ONE_THREAD and _cores() > 1
+    if (wants_fine and gray.size <= p.overlap_pixels and not _ONE_THREAD and _cores() > 1
             and not (p.noise is not None and gradient_noise(p.noise, p.sigma, high, p.noise_high, ref_high))):
         # (not noise-limited, as the main scale's edge points will say: the fine pass runs)
         pending = _Background(scale_edges, gray, p, fine_sigma, low, high)
     main = scale_front(gray, p, p.sigma, low, high, ref_high=ref_high)
-    fine = p.fine and p.fine_scale > 0 and main.ep.grad_noise == 0
+    fine = wants_fine and main.ep.grad_noise == 0
     found = scale_back(main, p, p.sigma)
     if p.max_rel_std > 0:  # fits that do not determine the ellipse's size
         found = [e for e in found if not (np.asarray(e.std[2:4]) > p.max_rel_std * e.semi_axes).any()]
@@ -189,13 +189,6 @@ def scale_back(front: Front, p: DetectorParams, sigma: float, preclaim=None) -> 
               sigma=sigma)
     return grow_and_fit(S, joined=front.chains.joined,
                         preclaimed=None if preclaim is None else preclaim(front.ep))
-
-
-def detect_at(gray, p: DetectorParams, sigma: float, low: float, high: float, preclaim=None, join=True,
-              ref_high=None):
-    """:func:`scale_front` then :func:`scale_back` at ``sigma``: ``ep, arcs, found``."""
-    front = scale_front(gray, p, sigma, low, high, join=join, ref_high=ref_high)
-    return front.ep, front.arcs, scale_back(front, p, sigma, preclaim)
 
 
 def fine_pass(gray, found, p: DetectorParams, fine_sigma: float, low: float, high: float,
